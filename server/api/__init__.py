@@ -1,0 +1,1 @@
+"""HTTP adapter of the CMP core (FastAPI). Thin: routes call learning/ and db/."""

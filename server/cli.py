@@ -1,0 +1,49 @@
+"""The ``cmpdb`` command (typer)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+from rich.console import Console
+
+app = typer.Typer(help="cmpdb: learn, store and generalize Compliant Movement Primitives.")
+console = Console()
+
+
+@app.command()
+def serve(
+    host: Annotated[str | None, typer.Option(help="Interface to bind.")] = None,
+    port: Annotated[int | None, typer.Option(help="API port.")] = None,
+    database_url: Annotated[str | None, typer.Option(help="SQLAlchemy database URL.")] = None,
+    viewer_port: Annotated[int | None, typer.Option(help="Port of the live 3D view.")] = None,
+) -> None:
+    """Start the REST service (what `make run` calls)."""
+    import uvicorn
+
+    from server.api.main import create_app
+    from server.settings import VAR_DIR, Settings
+
+    overrides = {
+        key: value
+        for key, value in {
+            "host": host,
+            "port": port,
+            "database_url": database_url,
+            "viewer_port": viewer_port,
+        }.items()
+        if value is not None
+    }
+    settings = Settings(**overrides)  # type: ignore[arg-type]
+    if settings.database_url.startswith("sqlite:///"):
+        VAR_DIR.mkdir(exist_ok=True)
+    api_app = create_app(settings)
+    base = f"http://{settings.host}:{settings.port}"
+    console.print(f"[bold]cmpdb[/bold] API      {base}/api/v1")
+    console.print(f"           API docs {base}/api/v1/docs")
+    console.print(f"           database {settings.database_url}")
+    uvicorn.run(api_app, host=settings.host, port=settings.port, log_level="info")
+
+
+if __name__ == "__main__":
+    app()

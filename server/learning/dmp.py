@@ -1,0 +1,217 @@
+"""Cartesian position DMP (eq. 2-6): one phase x shared by D transformation systems.
+
+    tau z_dot = alpha_z (beta_z (g - y) - z) + f(x)        (2)
+    tau y_dot = z                                           (3)
+    tau x_dot = -alpha_x x / (1 + h)                        (4)
+    f(x)      = x sum_i psi_i(x) w_i / sum_i psi_i(x)       (5, 6)
+
+Eq. 5 is written without the factor x in the paper; we keep it, as in Ude et al. [20], so the
+forcing term vanishes with the phase and every execution converges to the goal g.
+
+Defaults: alpha_z = 48, beta_z = alpha_z / 4 = 12 (critically damped), alpha_x = 3
+(x(tau) = exp(-3) ~ 0.05 at the end of the movement), tau = demonstration duration [s].
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from server.learning.basis import RbfBasis
+from server.learning.errors import InvalidInputError
+from server.learning.phase import DmpPhase
+from server.learning.validation import FloatArray, finite_array, increasing_times, positive
+
+ALPHA_Z = 48.0
+BETA_Z = ALPHA_Z / 4.0
+ALPHA_X = 3.0
+#: Ridge term relative to the mean diagonal of the normal equations: keeps rarely excited
+#: bases bounded without visibly biasing the fit.
+RIDGE_RELATIVE = 1e-8
+
+
+@dataclass(frozen=True)
+class DmpTrajectory:
+    """Desired motion sampled at ``times_s``. Positions Shape (n, D) [m], velocities [m/s], ..."""
+
+    times_s: FloatArray
+    x: FloatArray
+    p_d: FloatArray
+    p_dot_d: FloatArray
+    p_ddot_d: FloatArray
+
+
+@dataclass(frozen=True)
+class Dmp:
+    """A fitted DMP. ``w`` Shape (D, N); ``y0``, ``g`` Shape (D,) [m]; ``tau_s`` [s]."""
+
+    w: FloatArray
+    y0: FloatArray
+    g: FloatArray
+    tau_s: float
+    alpha_z: float = ALPHA_Z
+    beta_z: float = BETA_Z
+    alpha_x: float = ALPHA_X
+
+    def __post_init__(self) -> None:
+        w = finite_array("dmp.w", self.w, (None, None))
+        n_dof, n_basis = w.shape
+        if n_dof < 1 or n_basis < 2:
+            raise InvalidInputError("dmp.w", f"needs >= 1 DOF and >= 2 bases, got {w.shape}")
+        object.__setattr__(self, "w", w)
+        object.__setattr__(self, "y0", finite_array("dmp.y0", self.y0, (n_dof,)))
+        object.__setattr__(self, "g", finite_array("dmp.g", self.g, (n_dof,)))
+        for name in ("tau_s", "alpha_z", "beta_z", "alpha_x"):
+            object.__setattr__(self, name, positive(f"dmp.{name}", getattr(self, name)))
+
+    @property
+    def n_dof(self) -> int:
+        return int(self.w.shape[0])
+
+    @property
+    def n_basis(self) -> int:
+        return int(self.w.shape[1])
+
+    @property
+    def basis(self) -> RbfBasis:
+        return RbfBasis(self.n_basis, self.alpha_x)
+
+    @classmethod
+    def fit(
+        cls,
+        times_s: ArrayLike,
+        positions: ArrayLike,
+        *,
+        n_basis: int = 30,
+        alpha_z: float = ALPHA_Z,
+        beta_z: float | None = None,
+        alpha_x: float = ALPHA_X,
+    ) -> Dmp:
+        """Fit from one demonstration by ridge-regularised least squares on eq. 2.
+
+        Args:
+          times_s: sample times [s], strictly increasing, possibly non-uniform. Shape (n,).
+          positions: positions [m]. Shape (n, D).
+
+        Velocities and accelerations are second-order central differences on the
+        non-uniform grid (``numpy.gradient`` with coordinates, one-sided second-order at the
+        ends), applied twice.
+        """
+        t = increasing_times("times", times_s)
+        y = finite_array("positions", positions, (t.size, None))
+        basis = RbfBasis(int(n_basis), alpha_x)  # validates n_basis
+        if t.size < basis.n_basis:
+            raise InvalidInputError(
+                "positions", f"{t.size} samples is fewer than n_basis = {basis.n_basis}"
+            )
+        beta = alpha_z / 4.0 if beta_z is None else beta_z
+        t = t - t[0]
+        tau = positive("times (duration)", float(t[-1]))
+        y_dot = np.gradient(y, t, axis=0, edge_order=2)
+        y_ddot = np.gradient(y_dot, t, axis=0, edge_order=2)
+        y0, g = y[0], y[-1]
+        # Eq. 2 with z = tau y_dot solved for the forcing term.
+        f_target = tau**2 * y_ddot - alpha_z * (beta * (g - y) - tau * y_dot)
+        x = DmpPhase(alpha_x).x_of_time(t, tau)
+        A = x[:, None] * basis.normalized(x)  # Shape (n, N)
+        gram = A.T @ A
+        ridge = RIDGE_RELATIVE * np.trace(gram) / basis.n_basis
+        w = np.linalg.solve(gram + ridge * np.eye(basis.n_basis), A.T @ f_target).T
+        return cls(w=w, y0=y0, g=g, tau_s=tau, alpha_z=alpha_z, beta_z=beta, alpha_x=alpha_x)
+
+    def forcing(self, x: ArrayLike) -> FloatArray:
+        """f(x) of eq. 5. Shape (..., D)."""
+        x_arr = np.asarray(x, dtype=np.float64)
+        return x_arr[..., None] * (self.basis.normalized(x_arr) @ self.w.T)
+
+    def rollout(
+        self,
+        dt_s: float,
+        *,
+        tau_s: float | None = None,
+        g: ArrayLike | None = None,
+        y0: ArrayLike | None = None,
+        duration_s: float | None = None,
+        h: float | ArrayLike = 0.0,
+    ) -> DmpTrajectory:
+        """Integrate eq. 2-4 at ``dt_s`` from rest at ``y0``.
+
+        Args:
+          tau_s: temporal scaling [s]; default the demonstration duration.
+          g, y0: new goal / start [m]. Shape (D,).
+          duration_s: how long to integrate [s]; default ``tau_s``.
+          h: slow-down feedback of eq. 4, a scalar or one value per step, Shape (n_steps,).
+        """
+        dt = positive("dt", dt_s)
+        tau = self.tau_s if tau_s is None else positive("tau", tau_s)
+        goal = self.g if g is None else finite_array("g", g, (self.n_dof,))
+        start = self.y0 if y0 is None else finite_array("y0", y0, (self.n_dof,))
+        duration = tau if duration_s is None else positive("duration", duration_s)
+        n_steps = max(1, math.ceil(duration / dt - 1e-9))
+        h_steps = np.broadcast_to(np.asarray(h, dtype=np.float64), (n_steps,))
+        if not np.all(np.isfinite(h_steps)) or np.any(h_steps < 0.0):
+            raise InvalidInputError("h", "must be finite and >= 0")
+        az, bz = self.alpha_z, self.beta_z
+        # Eq. 4 is exact per step for piecewise-constant h: x_{k+1} = x_k exp(-a dt / (tau(1+h))).
+        decay = -self.alpha_x * dt / (tau * (1.0 + h_steps))
+        x = np.exp(np.concatenate([[0.0], np.cumsum(decay)]))
+        f = self.forcing(x)  # Shape (n + 1, D)
+        # Eq. 2-3 are linear in (y, z) with input u = alpha_z beta_z g + f(x): integrate them
+        # exactly for u linear between samples (first-order hold), so accuracy does not
+        # depend on dt and the loop is one 2x2 product per step.
+        A = np.array([[0.0, 1.0 / tau], [-az * bz / tau, -az / tau]])
+        M = np.zeros((4, 4))
+        M[:2, :2] = A
+        M[1, 2] = 1.0 / tau
+        M[2, 3] = 1.0
+        E = _expm(M * dt)
+        Phi, gamma_u, gamma_v = E[:2, :2], E[:2, 2:3], E[:2, 3:4]
+        u = az * bz * goal + f
+        v = np.diff(u, axis=0) / dt
+        drive = gamma_u[None] * u[:-1, None, :] + gamma_v[None] * v[:, None, :]  # (n, 2, D)
+        states = np.empty((n_steps + 1, 2, self.n_dof))
+        states[0] = np.stack([start, np.zeros(self.n_dof)])
+        for k in range(n_steps):
+            states[k + 1] = Phi @ states[k] + drive[k]
+        y, z = states[:, 0], states[:, 1]
+        p_ddot = (az * (bz * (goal - y) - z) + f) / tau**2
+        times = dt * np.arange(n_steps + 1, dtype=np.float64)
+        return DmpTrajectory(times_s=times, x=x, p_d=y, p_dot_d=z / tau, p_ddot_d=p_ddot)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "w": self.w.tolist(),
+            "y0": self.y0.tolist(),
+            "g": self.g.tolist(),
+            "tau_s": self.tau_s,
+            "alpha_z": self.alpha_z,
+            "beta_z": self.beta_z,
+            "alpha_x": self.alpha_x,
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Dmp:
+        try:
+            return cls(**{key: data[key] for key in cls.__dataclass_fields__})
+        except KeyError as exc:
+            raise InvalidInputError(f"dmp.{exc.args[0]}", "missing") from None
+
+
+def _expm(M: FloatArray) -> FloatArray:
+    """Matrix exponential by scaling and squaring of a Taylor series (small matrices only)."""
+    norm = float(np.abs(M).sum(axis=1).max())
+    squarings = max(0, math.ceil(math.log2(norm / 0.25))) if norm > 0.25 else 0
+    S = M / 2.0**squarings
+    result = np.eye(M.shape[0])
+    term = np.eye(M.shape[0])
+    for k in range(1, 18):
+        term = term @ S / k
+        result = result + term
+    for _ in range(squarings):
+        result = result @ result
+    return result

@@ -1,0 +1,29 @@
+"""One settings object for the service, read from the environment (prefix CMPDB_)."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+VAR_DIR = Path("var")
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="CMPDB_", env_file=".env", extra="ignore")
+
+    #: SQLAlchemy URL. Embedded default: an SQLite file under ./var/. Team mode:
+    #: postgresql+psycopg://user@host/dbname
+    database_url: str = f"sqlite:///{VAR_DIR / 'cmpdb.sqlite3'}"
+    host: str = "127.0.0.1"
+    port: int = 8000
+    #: Port of the viser live view (viser runs its own server; 0 disables it).
+    viewer_port: int = 8080
+    #: Largest accepted request body [bytes].
+    max_body_bytes: int = 8 * 1024 * 1024
+
+
+@lru_cache
+def get_settings() -> Settings:
+    return Settings()

@@ -1,0 +1,179 @@
+"""Torque primitive (eq. 8-9) and recursive regression (eq. 10-13)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from server.learning import (
+    Cmp,
+    Dmp,
+    InvalidInputError,
+    IterationSchedule,
+    RbfBasis,
+    RecursiveRegression,
+    TorquePrimitive,
+)
+from server.learning.basis import PSI_FLOOR
+from tests.utils import min_jerk
+
+DT_S = 0.001
+
+
+def torque_profile(t_s: np.ndarray) -> np.ndarray:
+    """A gravity-and-friction-like reference profile for 4 joints [N m]. Shape (n, 4)."""
+    return np.stack(
+        [2.0 + 0.5 * np.sin(np.pi * t_s), 1.0 - t_s, 0.3 * np.cos(2.0 * t_s), 0.5 + 0.0 * t_s],
+        axis=-1,
+    )
+
+
+def test_tp_equals_formula() -> None:
+    rng = np.random.default_rng(0)
+    tp = TorquePrimitive(w=rng.normal(size=(4, 12)), tau_s=1.5, alpha_s=3.0)
+    t = np.linspace(0.0, 1.5, 37)
+    s = np.exp(-3.0 * t / 1.5)  # eq. 9
+    c = np.exp(-3.0 * np.linspace(0.0, 1.0, 12))
+    spacing = np.append(np.diff(c), np.diff(c)[-1])
+    psi = np.exp(-(1.0 / spacing**2) * (s[:, None] - c) ** 2)  # eq. 6
+    expected = (psi @ tp.w.T) / psi.sum(axis=1, keepdims=True)  # eq. 8
+    np.testing.assert_allclose(tp.at_times(t), expected, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(tp(s[5]), expected[5], rtol=1e-12, atol=1e-12)
+    assert tp(s).shape == (37, 4)
+
+
+def test_normalized_basis_never_divides_by_zero() -> None:
+    basis = RbfBasis(30, 3.0)
+    far = basis.normalized(np.array([-50.0, 50.0]))
+    assert np.all(np.isfinite(far))
+    np.testing.assert_allclose(far.sum(axis=1), 1.0)
+
+
+def one_pass(regression: RecursiveRegression, tp: TorquePrimitive, t: np.ndarray) -> None:
+    """Feed each sample's residual of the TP being learned against the reference."""
+    s = tp.phase(t)
+    psi = tp.basis.psi(s)
+    target = torque_profile(t)
+    for k in range(t.size):
+        # Locally weighted form: each basis' residual against its own prediction w_ij.
+        regression.update(psi[k], target[k][:, None] - regression.w)
+
+
+def test_rls_recovers_a_known_torque_profile_in_one_pass() -> None:
+    # At 2 kHz each basis sees ~70 samples; at 1 kHz the P = 1 prior on w = 0 still weighs
+    # ~1/35 per basis after one pass and the RMS error is 1.04 %.
+    t = np.arange(0.0, 1.0, 0.0005)
+    tp = TorquePrimitive.zeros(4, 30, tau_s=1.0)
+    regression = RecursiveRegression(np.zeros((4, 30)))
+    one_pass(regression, tp, t)
+    estimate = tp.with_weights(regression.w).at_times(t)
+    target = torque_profile(t)
+    rms_rel = np.sqrt(np.mean((estimate - target) ** 2) / np.mean(target**2))
+    assert rms_rel <= 0.01  # 1 % RMS
+
+
+def test_rls_with_shared_error_signal_converges_over_iterations() -> None:
+    """The learner's case: one signal eps_j (eq. 13) per joint, repeated executions."""
+    t = np.arange(0.0, 1.0, DT_S)
+    tp = TorquePrimitive.zeros(4, 30, tau_s=1.0)
+    psi = tp.basis.psi(tp.phase(t))
+    target = torque_profile(t)
+    regression = RecursiveRegression(np.zeros((4, 30)))
+    errors = []
+    for _ in range(8):
+        for k in range(t.size):
+            prediction = tp.basis.normalized(tp.phase(t[k])) @ regression.w.T
+            regression.update(psi[k], target[k] - prediction)
+        estimate = tp.with_weights(regression.w).at_times(t)
+        errors.append(np.sqrt(np.mean((estimate - target) ** 2) / np.mean(target**2)))
+    assert errors[0] < 0.1  # 10 % after the first execution
+    assert errors[-1] < 0.02  # 2 % after eight
+    assert all(b < a for a, b in itertools.pairwise(errors))
+
+
+def test_per_sample_and_vectorised_updates_agree() -> None:
+    rng = np.random.default_rng(1)
+    t = np.arange(0.0, 1.3, DT_S)  # past tau: the late bases underflow
+    tp = TorquePrimitive.zeros(4, 25, tau_s=1.0)
+    psi = tp.basis.psi(tp.phase(t))
+    eps = rng.normal(size=(t.size, 4))
+    w0 = rng.normal(size=(4, 25))
+    P0 = rng.uniform(0.2, 1.0, size=(4, 25))
+    per_sample = RecursiveRegression(w0, P0=P0)
+    for k in range(t.size):
+        per_sample.update(psi[k], eps[k])
+    vectorised = RecursiveRegression(w0, P0=P0)
+    vectorised.update_iteration(IterationSchedule(psi), eps)
+    np.testing.assert_allclose(vectorised.w, per_sample.w, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(vectorised.P, per_sample.P, rtol=1e-12, atol=0)
+
+
+def test_no_overflow_with_underflowing_psi() -> None:
+    basis = RbfBasis(30, 3.0)
+    # Phases at the end of a long hold: the early bases are far below PSI_FLOOR, and where
+    # the phase is negative (never in practice, but arithmetic allows it) psi is exactly 0.
+    phases = np.where(np.arange(100_000) % 2 == 0, 1e-4, -30.0)
+    psi = basis.psi(phases)
+    assert (psi < PSI_FLOOR).any() and (psi == 0.0).any()
+    regression = RecursiveRegression(np.zeros((2, 30)))
+    eps = np.ones(2)
+    for row in psi[:2000]:
+        regression.update(row, eps)
+    regression.update_iteration(IterationSchedule(psi), np.ones((100_000, 2)))
+    assert np.all(np.isfinite(regression.P)) and np.all(np.isfinite(regression.w))
+    assert regression.P.max() <= 1.0 + 1e-12  # P never grows above its initial value
+    assert regression.P.min() > 0.0
+
+
+def test_rls_rejects_bad_state() -> None:
+    with pytest.raises(InvalidInputError) as info:
+        RecursiveRegression(np.full((2, 3), np.nan))
+    assert info.value.field == "w0"
+    with pytest.raises(InvalidInputError) as info:
+        RecursiveRegression(np.zeros((2, 3)), P0=0.0)
+    assert info.value.field == "P0"
+    with pytest.raises(InvalidInputError) as info:
+        RecursiveRegression(np.zeros((2, 3)), lam=1.5)
+    assert info.value.field == "lam"
+    regression = RecursiveRegression(np.zeros((2, 3)))
+    schedule = IterationSchedule(np.ones((10, 3)))
+    with pytest.raises(InvalidInputError) as info:
+        regression.update_iteration(schedule, np.zeros((9, 2)))
+    assert info.value.field == "eps"
+
+
+def test_tp_rejects_bad_weights() -> None:
+    with pytest.raises(InvalidInputError) as info:
+        TorquePrimitive(w=np.array([[1.0, np.inf]]), tau_s=1.0)
+    assert info.value.field == "tp.w"
+    with pytest.raises(InvalidInputError) as info:
+        TorquePrimitive(w=np.zeros(5), tau_s=1.0)
+    assert info.value.field == "tp.w"
+    with pytest.raises(InvalidInputError) as info:
+        TorquePrimitive(w=np.zeros((2, 5)), tau_s=-1.0)
+    assert info.value.field == "tp.tau_s"
+
+
+def test_cmp_round_trip_is_exact_and_checks_shapes() -> None:
+    rng = np.random.default_rng(3)
+    times = np.linspace(0.0, 1.0, 101)
+    dmp = Dmp.fit(times, min_jerk(times, 1.0, [0, 0, 0], [0.1, -0.1, 0.0]), n_basis=15)
+    tp = TorquePrimitive(w=rng.normal(size=(4, 15)) / 3.0, tau_s=1.0)
+    cmp = Cmp(dmp=dmp, tp=tp, c=np.array([0.1, -0.1]), metadata={"robot": "coman_arm"})
+    data = cmp.to_dict()
+    again = Cmp.from_dict(data)
+    assert again.to_dict() == data
+    assert np.array_equal(again.tp.w, tp.w) if again.tp else False
+    untrained = Cmp.from_dict({**data, "tp": None})
+    assert untrained.tp is None
+    with pytest.raises(InvalidInputError) as info:
+        Cmp.from_dict({**data, "c": [[0.1, 0.2]]})
+    assert info.value.field == "c"
+    with pytest.raises(InvalidInputError) as info:
+        Cmp.from_dict({**data, "dmp": {**data["dmp"], "g": [0.0, 0.0]}})
+    assert info.value.field == "dmp.g"
+    with pytest.raises(InvalidInputError) as info:
+        Cmp.from_dict({k: v for k, v in data.items() if k != "dmp"})
+    assert info.value.field == "dmp"
