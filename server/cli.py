@@ -7,6 +7,8 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
+from server.cli_learning import register as register_learning
+
 app = typer.Typer(help="cmpdb: learn, store and generalize Compliant Movement Primitives.")
 console = Console()
 
@@ -44,6 +46,8 @@ def serve(
     console.print(f"           database {settings.database_url}")
     uvicorn.run(api_app, host=settings.host, port=settings.port, log_level="info")
 
+
+register_learning(app)
 
 if __name__ == "__main__":
     app()

@@ -16,3 +16,89 @@ def min_jerk(times_s: NDArray[np.float64], duration_s: float, p0_m, p1_m) -> NDA
 def assert_finite(*arrays: NDArray[np.float64]) -> None:
     for array in arrays:
         assert np.all(np.isfinite(array)), "non-finite values"
+
+
+def simulate_reach(robot, gains, offset_m, *, duration_s: float = 1.0, tau_f=None):
+    """Execute a min-jerk reach from home by ``offset_m`` under eq. 7 (zero TP unless given).
+
+    Plain mj_step1 -> ImpedanceController.torque -> mj_step2 loop on ``robot.model``.
+    Returns a dict: ``errors_m`` Shape (n,) tracking error norms, ``tau_nm`` Shape (n, M)
+    unclipped torques, ``qpos`` Shape (n, nq), ``p_d`` and ``p`` Shape (n, 3) [m].
+    """
+    import mujoco
+
+    from server.learning.controller import ImpedanceController
+
+    model = robot.model
+    data = robot.make_data()
+    controller = ImpedanceController(robot, gains)
+    dt = model.opt.timestep
+    n = round(duration_s / dt)
+    times = np.arange(n) * dt
+    p0 = robot.home_ee_position_m()
+    p_d = min_jerk(times, duration_s, p0, p0 + np.asarray(offset_m, dtype=float))
+    p_dot_d = np.gradient(p_d, dt, axis=0)
+    out = {k: [] for k in ("errors_m", "tau_nm", "qpos", "p")}
+    site = robot.ee_site_id
+    for k in range(n):
+        mujoco.mj_step1(model, data)
+        tau_ff = None if tau_f is None else tau_f(times[k])
+        tau = controller.torque(model, data, p_d[k], p_dot_d[k], tau_ff)
+        data.ctrl[:] = tau
+        out["errors_m"].append(np.linalg.norm(p_d[k] - data.site_xpos[site]))
+        out["tau_nm"].append(tau.copy())
+        out["qpos"].append(data.qpos.copy())
+        out["p"].append(data.site_xpos[site].copy())
+        mujoco.mj_step2(model, data)
+    result = {k: np.array(v) for k, v in out.items()}
+    result["p_d"] = p_d
+    return result
+
+
+def reach_offsets_m(radius_m: float = 0.14) -> list[NDArray[np.float64]]:
+    """The 8 reach offsets of experiment 1: a circle in the base x-y plane, 0, 45, ... 315 deg."""
+    angles = 2.0 * np.pi * np.arange(8) / 8
+    return [radius_m * np.array([np.cos(a), np.sin(a), 0.0]) for a in angles]
+
+
+# --- GPR generalization (tests/learning/test_generalize.py, test_active.py) ---------------
+
+
+def synthetic_learned_cmp(
+    c, *, n_dof: int = 3, n_dmp_basis: int = 30, n_joints: int = 4, n_tp_basis: int = 30
+):
+    """A learned CMP whose fields are smooth analytic functions of the query ``c``.
+
+    c = (dx_m, dy_m[, duration_s, payload_kg]): the goal is y0 + (dx, dy, 0) [m]; DMP and TP
+    weights vary like sines with ~2.5 rad per metre (smooth over the 0.2 m reach circle); the
+    duration sets both tau; the payload adds a gravity-like torque 2.943 N m/kg per joint share.
+    """
+    from server.learning.cmp import Cmp
+    from server.learning.dmp import Dmp
+    from server.learning.tp import TorquePrimitive
+
+    c = np.asarray(c, dtype=float)
+    dx, dy = c[0], c[1]
+    tau_s = float(c[2]) if c.size > 2 else 1.0
+    payload_kg = float(c[3]) if c.size > 3 else 0.0
+    i_dmp = np.arange(n_dmp_basis)[None, :]
+    d = np.arange(n_dof)[:, None]
+    w_dmp = 50 * np.sin(2.5 * dx + 0.2 * i_dmp + d) + 40 * np.cos(2.0 * dy - 0.1 * i_dmp)
+    w_dmp = w_dmp * (1.0 + 0.3 * (tau_s - 1.0))
+    i_tp = np.arange(n_tp_basis)[None, :]
+    j = np.arange(n_joints)[:, None]
+    w_tp = 3 * np.sin(3 * dx - 2 * dy + 0.25 * i_tp + j) / tau_s + 2.943 * payload_kg * (j + 1) / 4
+    y0 = np.linspace(0.3, 0.5, n_dof)
+    g = y0.copy()
+    g[: min(2, n_dof)] += np.array([dx, dy])[: min(2, n_dof)]
+    return Cmp(
+        dmp=Dmp(w=w_dmp, y0=y0, g=g, tau_s=tau_s),
+        tp=TorquePrimitive(w=w_tp, tau_s=tau_s),
+        c=c,
+    )
+
+
+def circle_queries(n: int, radius_m: float = 0.2) -> NDArray[np.float64]:
+    """``n`` goal offsets evenly on a circle, the layout of the reach protocol. Shape (n, 2)."""
+    angles = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    return radius_m * np.column_stack([np.cos(angles), np.sin(angles)])

@@ -91,7 +91,17 @@ class RecursiveRegression:
         want = (schedule.psi.shape[0], self.w.shape[0])
         if eps.shape != want:
             raise InvalidInputError("eps", f"expected shape {want}, got {eps.shape}")
+        gains = self.iteration_gains(schedule)
+        self.w += np.einsum("tmn,tm->mn", gains, eps)
+
+    def iteration_gains(self, schedule: IterationSchedule) -> FloatArray:
+        """psi_i(t_k) P_ij(t_k + 1) for every sample of an iteration. Shape (T, M, N).
+
+        Advances P to the end of the iteration. Eq. 10 at sample k is then
+        ``w += gains[k] * eps_k[:, None]``, which lets a per-step loop apply eq. 10-11 at the
+        cost of one multiply-add.
+        """
         Q0 = 1.0 / self.P  # (M, N)
         P_next = 1.0 / (schedule.A[:, None, :] * Q0[None] + schedule.C[:, None, :])  # (T, M, N)
-        self.w += np.einsum("tmn,tn,tm->mn", P_next, schedule.gain_psi, eps)
         self.P = P_next[-1].copy()
+        return np.asarray(P_next * schedule.gain_psi[:, None, :])

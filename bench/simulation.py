@@ -1,0 +1,71 @@
+"""Simulator-speed figures of the learning engines (issue 3), all on one model in one process.
+
+raw_steps_per_s: a bare Python loop of mj_step on the coman_arm plant (impedance actuators
+included, constant controls) - the simulator's own rate as Python sees it.
+batched/online_steps_per_s: simulated steps per second of whole learning iterations
+(execution + regression update) of one 1 s reach. batched_2thread_speedup: 8 reaches learned
+side by side, 2 threads against 1.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import mujoco
+import numpy as np
+
+from server.learning.learner import LearningConfig, learn
+from server.learning.protocols.setup import make_engine, plans_for, reach_dmp, reach_offsets_m
+from server.learning.robots import load_robot
+from server.learning.sim.plant import ImpedancePlant
+
+REPEATS = 5
+
+
+def _best_rate(steps: int, work: Callable[[], object]) -> float:
+    """Steps per second of the fastest of REPEATS runs (the least disturbed by other load)."""
+    best = np.inf
+    for _ in range(REPEATS):
+        started = time.perf_counter()
+        work()
+        best = min(best, time.perf_counter() - started)
+    return steps / best
+
+
+def run() -> dict[str, float]:
+    robot = load_robot("coman_arm")
+    plans = plans_for(robot, [reach_dmp(robot, offset) for offset in reach_offsets_m(8)])
+    n_steps = plans[0].n_steps
+    for plan in plans:  # warm the cached bases and covariance schedules outside the timing
+        _ = plan.schedule
+
+    plant = ImpedancePlant(robot, robot.gains["low"])
+    model, data = plant.model, mujoco.MjData(plant.model)
+    state0 = plant.home_state()
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+    def raw() -> None:
+        mujoco.mj_setState(model, data, state0, spec)
+        data.ctrl[robot.dof : robot.dof + 3] = plans[0].p_d_m[0]
+        for _ in range(n_steps):
+            mujoco.mj_step(model, data)
+
+    raw_rate = _best_rate(n_steps, raw)
+    config = LearningConfig(mean_error_m=1e-9, max_iterations=3)  # never converges: 3 runs
+    figures: dict[str, float] = {"raw_steps_per_s": raw_rate}
+    for kind in ("batched", "online"):
+        with make_engine(robot, kind, nthread=1) as engine:
+            rate = _best_rate(3 * n_steps, lambda e=engine: learn(e, plans[:1], config=config))
+        figures[f"{kind}_steps_per_s"] = rate
+        figures[f"{kind}_ratio"] = rate / raw_rate
+    rates = {}
+    for nthread in (1, 2):
+        with make_engine(robot, "batched", nthread=nthread) as engine:
+            rates[nthread] = _best_rate(
+                3 * n_steps * len(plans), lambda e=engine: learn(e, plans, config=config)
+            )
+    figures["batched_8_targets_1thread_steps_per_s"] = rates[1]
+    figures["batched_8_targets_2thread_steps_per_s"] = rates[2]
+    figures["batched_2thread_speedup"] = rates[2] / rates[1]
+    return figures

@@ -1,0 +1,90 @@
+"""``cmpdb learn`` and ``cmpdb reproduce``: run the learning core from a terminal."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn
+from rich.table import Table
+
+from server.learning.learner import IterationLog, LearningConfig, learn
+from server.learning.protocols.setup import make_engine, plans_for, reach_dmp
+from server.learning.robots import load_robot
+
+console = Console()
+reproduce_app = typer.Typer(help="Reproduce the paper's experiments (figures + JSON).")
+
+EngineOpt = Annotated[str, typer.Option(help="batched (rollout in C) or online (per-step loop).")]
+
+
+def register(app: typer.Typer) -> None:
+    app.command("learn")(learn_command)
+    app.add_typer(reproduce_app, name="reproduce")
+
+
+def learn_command(
+    robot: Annotated[str, typer.Option(help="Robot of the registry.")] = "coman_arm",
+    offset: Annotated[
+        tuple[float, float, float], typer.Option(help="Goal offset DX DY DZ [m] from home.")
+    ] = (0.14, 0.0, 0.0),
+    engine: EngineOpt = "batched",
+    duration: Annotated[float, typer.Option(help="Movement duration tau [s].")] = 1.0,
+    mean_error_mm: Annotated[float, typer.Option(help="e_c as a mean error [mm].")] = 1.0,
+    max_iterations: Annotated[int, typer.Option()] = 15,
+) -> None:
+    """Learn the TP of one minimum-jerk reach under low-gain impedance control."""
+    arm = load_robot(robot)
+    plans = plans_for(arm, [reach_dmp(arm, np.array(offset), duration)])
+    config = LearningConfig(mean_error_m=mean_error_mm * 1e-3, max_iterations=max_iterations)
+    columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"))
+    with Progress(*columns, console=console) as progress:
+        task = progress.add_task("learning", total=max_iterations, info="")
+
+        def on_iteration(_: int, iteration: int, log: IterationLog) -> None:
+            info = f"it {iteration}: mean {log.mean_error_m * 1e3:.2f} mm, e_p {log.e_p:.3f} m"
+            progress.update(task, advance=1, info=info)
+
+        with make_engine(arm, engine) as sim:
+            (result,) = learn(sim, plans, config=config, iter_callback=on_iteration)
+    console.print(f"{result.stop_reason}; iterations before meeting e_c: {result.iterations}")
+    console.print(
+        f"mean error {result.trace[0].mean_error_m * 1e3:.2f} mm -> "
+        f"{result.final.mean_error_m * 1e3:.3f} mm (max {result.final.max_error_m * 1e3:.3f} mm)"
+    )
+    if not result.converged:
+        raise typer.Exit(code=1)
+
+
+@reproduce_app.command("reach")
+def reproduce_reach(
+    out: Annotated[Path, typer.Option(help="Output folder.")],
+    robot: Annotated[str, typer.Option()] = "coman_arm",
+    engine: EngineOpt = "batched",
+) -> None:
+    """Experiment 1: 8 reaches on a 14 cm circle learned from zero (Fig. 2, Fig. 3)."""
+    from server.learning.protocols.reach import run_reach
+    from server.reports.reach import write_reach
+
+    report = run_reach(load_robot(robot), engine=engine)
+    paths = write_reach(report, out)
+    data = report.to_dict()
+    table = Table("offset [m]", "iterations", "first mean [mm]", "final mean [mm]", "converged")
+    for target in data["targets"]:
+        table.add_row(
+            " ".join(f"{v:+.3f}" for v in target["goal_offset_m"][:2]),
+            str(target["iterations"]),
+            f"{target['initial_mean_error_m'] * 1e3:.2f}",
+            f"{target['final_mean_error_m'] * 1e3:.3f}",
+            str(target["converged"]),
+        )
+    console.print(table)
+    console.print(
+        f"K_p low {data['low_kp']:.0f} N/m; stiff K_p for the same accuracy without TP "
+        f"{data['stiff_kp_for_same_accuracy']:.0f} N/m (ratio {data['kp_ratio']:.4f})"
+    )
+    for path in paths:
+        console.print(f"wrote {path}")

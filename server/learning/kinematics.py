@@ -1,0 +1,67 @@
+"""Position inverse kinematics of a robot's end-effector site (postures, workspace checks)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike
+
+from server.learning.controller import nullspace_projector, site_jacobian
+from server.learning.robots.robot import Robot
+from server.learning.validation import FloatArray, finite_array
+
+
+@dataclass(frozen=True)
+class IkResult:
+    """``qpos`` Shape (nq,) [rad]; ``error_m`` final position error norm [m]."""
+
+    qpos: FloatArray
+    error_m: float
+    iterations: int
+
+    def joint_margins_rad(self, model: mujoco.MjModel) -> FloatArray:
+        """Distance of each joint to its nearer limit. Shape (nq,) [rad] (hinge joints only)."""
+        lo, hi = model.jnt_range[:, 0], model.jnt_range[:, 1]
+        return np.asarray(np.minimum(self.qpos - lo, hi - self.qpos))
+
+
+def solve_position_ik(
+    robot: Robot,
+    p_target_m: ArrayLike,
+    *,
+    q_init: ArrayLike | None = None,
+    q_rest: ArrayLike | None = None,
+    damping: float = 1e-3,
+    posture_gain: float = 0.1,
+    tol_m: float = 1e-7,
+    max_iter: int = 500,
+) -> IkResult:
+    """Damped least squares on the ee site to ``p_target_m`` Shape (3,) (base frame) [m].
+
+    Redundant DOF are pulled toward ``q_rest`` (default home) through the Moore-Penrose null
+    space, so the solution is the posture a low-gain null-space damping would keep near.
+    Joint limits are enforced by clipping each iterate.
+    """
+    model = robot.model
+    target = robot.base_to_world(finite_array("p_target_m", p_target_m, (3,)))
+    q = np.array(robot.home_qpos if q_init is None else q_init, dtype=np.float64)
+    q_rest_arr = np.array(robot.home_qpos if q_rest is None else q_rest, dtype=np.float64)
+    lo, hi = model.jnt_range[:, 0], model.jnt_range[:, 1]
+    data = mujoco.MjData(model)
+    site_id = robot.ee_site_id
+    err = np.inf
+    for it in range(max_iter):
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        e = target - data.site_xpos[site_id]
+        err = float(np.linalg.norm(e))
+        if err < tol_m:
+            return IkResult(q, err, it)
+        J = site_jacobian(model, data, site_id)
+        dq = J.T @ np.linalg.solve(J @ J.T + damping**2 * np.eye(3), e)
+        dq += nullspace_projector(J) @ (posture_gain * (q_rest_arr - q))
+        q = np.clip(q + dq, lo, hi)
+    return IkResult(q, err, max_iter)

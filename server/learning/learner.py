@@ -1,0 +1,179 @@
+"""Autonomous TP learning (eq. 10-14): execute, update, repeat until e_p < e_c.
+
+``learn`` takes plans (one per movement; several are learned side by side, which the batched
+engine runs in parallel threads), an engine, initial TPs and an optional iteration callback,
+and returns a frozen trace. It never writes to a database, the network or the screen.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from server.learning.errors import InvalidInputError
+from server.learning.rls import LAMBDA, RecursiveRegression
+from server.learning.sim.batched import BatchedEngine
+from server.learning.sim.online import OnlineEngine
+from server.learning.sim.plan import ExecutionPlan
+from server.learning.sim.record import ExecutionRecord
+from server.learning.tp import TorquePrimitive
+from server.learning.validation import FloatArray, positive
+
+Engine = BatchedEngine | OnlineEngine
+
+
+@dataclass(frozen=True)
+class LearningConfig:
+    """``mean_error_m``: e_c of eq. 14 as a mean per step, e_c = L * mean_error_m [m]."""
+
+    mean_error_m: float = 1e-3
+    max_iterations: int = 15
+    lam: float = LAMBDA
+    #: Stop as diverged when e_p grew this many iterations in a row.
+    growth_patience: int = 3
+
+    def __post_init__(self) -> None:
+        positive("mean_error_m", self.mean_error_m)
+        if self.max_iterations < 1:
+            raise InvalidInputError("max_iterations", "must be >= 1")
+
+    def e_c(self, plan: ExecutionPlan) -> float:
+        return self.mean_error_m * plan.n_steps
+
+
+@dataclass(frozen=True)
+class IterationLog:
+    """One execution: its metrics, the TP it ran with, and the path (decimated)."""
+
+    index: int
+    e_p: float
+    mean_error_m: float
+    max_error_m: float
+    final_error_m: float
+    peak_torque_nm: FloatArray
+    tp: TorquePrimitive
+    path_m: FloatArray
+    met: bool
+
+
+@dataclass(frozen=True)
+class LearningResult:
+    """``iterations``: executions that missed e_c before the first that met it."""
+
+    tp: TorquePrimitive
+    converged: bool
+    stop_reason: str
+    e_c: float
+    trace: tuple[IterationLog, ...] = field(repr=False)
+
+    @property
+    def iterations(self) -> int:
+        return sum(1 for log in self.trace if not log.met)
+
+    @property
+    def final(self) -> IterationLog:
+        return self.trace[-1]
+
+
+IterationCallback = Callable[[int, IterationLog], None]
+
+
+def _log(index: int, record: ExecutionRecord, tp: TorquePrimitive, e_c: float) -> IterationLog:
+    return IterationLog(
+        index=index,
+        e_p=record.e_p,
+        mean_error_m=record.mean_error_m,
+        max_error_m=record.max_error_m,
+        final_error_m=record.final_error_m,
+        peak_torque_nm=record.peak_torque_nm,
+        tp=tp,
+        path_m=record.decimated_path_m(),
+        met=record.e_p < e_c,
+    )
+
+
+def _divergence(
+    record: ExecutionRecord, limit_nm: FloatArray, history: list[float], patience: int
+) -> str | None:
+    if not record.is_finite():
+        return "diverged: the simulation produced non-finite values"
+    if np.any(record.peak_torque_nm > limit_nm * 1.5):
+        return "diverged: joint torque beyond 1.5x the motor limit (saturation)"
+    if len(history) > patience and all(
+        b > a for a, b in zip(history[-patience - 1 :], history[-patience:], strict=False)
+    ):
+        return f"diverged: e_p grew for {patience} iterations in a row"
+    return None
+
+
+def learn(
+    engine: Engine,
+    plans: Sequence[ExecutionPlan],
+    initial_tps: Sequence[TorquePrimitive] | None = None,
+    config: LearningConfig | None = None,
+    *,
+    iter_callback: Callable[[int, int, IterationLog], None] | None = None,
+) -> list[LearningResult]:
+    """Learn one TP per plan; ``iter_callback(plan_index, iteration, log)`` after each run."""
+    config = config or LearningConfig()
+    M = engine.plant.n_joints
+    tps = list(initial_tps) if initial_tps is not None else [p.zero_tp(M) for p in plans]
+    if len(tps) != len(plans):
+        raise InvalidInputError("initial_tps", "needs one TP per plan")
+    regressions = [RecursiveRegression(tp.w, lam=config.lam) for tp in tps]
+    limit = engine.plant.robot.torque_limit_nm
+    traces: list[list[IterationLog]] = [[] for _ in plans]
+    results: list[LearningResult | None] = [None] * len(plans)
+    e_cs = [config.e_c(plan) for plan in plans]
+    for iteration in range(config.max_iterations):
+        active = [i for i, result in enumerate(results) if result is None]
+        if not active:
+            break
+        act_plans = [plans[i] for i in active]
+        before = [tps[i] for i in active]
+        if isinstance(engine, OnlineEngine):
+            records = engine.execute_and_learn(act_plans, [regressions[i] for i in active])
+        else:
+            records = engine.execute(act_plans, before)
+        for j, i in enumerate(active):
+            log = _log(iteration, records[j], before[j], e_cs[i])
+            traces[i].append(log)
+            if iter_callback is not None:
+                iter_callback(i, iteration, log)
+            reason = _divergence(
+                records[j], limit, [t.e_p for t in traces[i]], config.growth_patience
+            )
+            if log.met:
+                results[i] = LearningResult(
+                    before[j], True, "converged: e_p < e_c", e_cs[i], tuple(traces[i])
+                )
+            elif reason is not None:
+                results[i] = LearningResult(before[j], False, reason, e_cs[i], tuple(traces[i]))
+        if isinstance(engine, BatchedEngine):
+            pending = [(j, i) for j, i in enumerate(active) if results[i] is None]
+            engine.learn_from(
+                [plans[i] for _, i in pending],
+                [regressions[i] for _, i in pending],
+                [records[j] for j, _ in pending],
+            )
+        for i in active:
+            if results[i] is None:
+                w = regressions[i].w
+                if not np.all(np.isfinite(w)):
+                    results[i] = LearningResult(
+                        tps[i], False, "diverged: non-finite TP weights", e_cs[i], tuple(traces[i])
+                    )
+                else:
+                    tps[i] = tps[i].with_weights(w)
+    for i, result in enumerate(results):
+        if result is None:
+            results[i] = LearningResult(
+                tps[i],
+                False,
+                f"stopped: e_p >= e_c after {config.max_iterations} iterations",
+                e_cs[i],
+                tuple(traces[i]),
+            )
+    return [r for r in results if r is not None]

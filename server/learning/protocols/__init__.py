@@ -1,0 +1,1 @@
+"""Experiment protocols of the paper (§IV), as pure functions returning reports."""

@@ -1,0 +1,41 @@
+"""Name -> Robot, built on first use and cached per process."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from server.learning.errors import InvalidInputError
+from server.learning.robots.coman_arm import make_coman_arm
+from server.learning.robots.iiwa14 import make_iiwa14
+from server.learning.robots.robot import Robot
+
+_FACTORIES: dict[str, Callable[[], Robot]] = {
+    "coman_arm": make_coman_arm,
+    "iiwa14": make_iiwa14,
+}
+_CACHE: dict[str, Robot] = {}
+
+
+def list_robots() -> list[str]:
+    """Names of every registered robot, sorted."""
+    return sorted(_FACTORIES)
+
+
+def load_robot(name: str) -> Robot:
+    """The robot called ``name`` (cached).
+
+    Raises InvalidInputError("robot", ...) for an unknown name and ModelUnavailableError when
+    the model files cannot be found (iiwa14 without a menagerie download or MENAGERIE_ROOT).
+    """
+    if name not in _FACTORIES:
+        raise InvalidInputError(
+            "robot", f"unknown robot {name!r}; known: {', '.join(list_robots())}"
+        )
+    if name not in _CACHE:
+        _CACHE[name] = _FACTORIES[name]()
+    return _CACHE[name]
+
+
+def clear_robot_cache() -> None:
+    """Forget loaded robots (e.g. after changing MENAGERIE_ROOT)."""
+    _CACHE.clear()

@@ -1,0 +1,90 @@
+"""What one execution tracks: the DMP's desired motion and the TP's basis, per sim step."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+from server.learning.basis import RbfBasis
+from server.learning.dmp import Dmp
+from server.learning.errors import InvalidInputError
+from server.learning.phase import TorquePhase
+from server.learning.rls import IterationSchedule
+from server.learning.tp import ALPHA_S, TorquePrimitive
+from server.learning.validation import FloatArray, positive
+
+
+@dataclass(frozen=True, eq=False)
+class ExecutionPlan:
+    """The DMP sampled at the simulator's step ``dt_s`` over its duration tau.
+
+    ``p_d_m``, ``p_dot_d_m_s`` Shape (L, 3), base frame; step k is time k dt. ``n_basis`` and
+    ``alpha_s`` fix the TP basis (eq. 8-9) over the same L steps.
+    """
+
+    dmp: Dmp
+    dt_s: float
+    n_basis: int = 30
+    alpha_s: float = ALPHA_S
+    times_s: FloatArray = field(init=False, repr=False)
+    p_d_m: FloatArray = field(init=False, repr=False)
+    p_dot_d_m_s: FloatArray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        dt = positive("dt", self.dt_s)
+        if self.dmp.n_dof != 3:
+            raise InvalidInputError(
+                "dmp.w", f"a Cartesian position DMP has 3 DOF, not {self.dmp.n_dof}"
+            )
+        n_steps = max(2, math.ceil(self.dmp.tau_s / dt - 1e-9))
+        traj = self.dmp.rollout(dt, duration_s=n_steps * dt)
+        object.__setattr__(self, "times_s", traj.times_s[:n_steps])
+        object.__setattr__(self, "p_d_m", traj.p_d[:n_steps])
+        object.__setattr__(self, "p_dot_d_m_s", traj.p_dot_d[:n_steps])
+
+    @property
+    def n_steps(self) -> int:
+        """L of eq. 14."""
+        return int(self.times_s.size)
+
+    @property
+    def tau_s(self) -> float:
+        return self.dmp.tau_s
+
+    @cached_property
+    def basis(self) -> RbfBasis:
+        return RbfBasis(self.n_basis, self.alpha_s)
+
+    @cached_property
+    def s(self) -> FloatArray:
+        """TP phase per step (eq. 9). Shape (L,)."""
+        return TorquePhase(self.alpha_s).s_of_time(self.times_s, self.tau_s)
+
+    @cached_property
+    def psi(self) -> FloatArray:
+        """Raw activations per step. Shape (L, N)."""
+        return self.basis.psi(self.s)
+
+    @cached_property
+    def psi_normalized(self) -> FloatArray:
+        return self.basis.normalized(self.s)
+
+    @cached_property
+    def schedule(self) -> IterationSchedule:
+        return IterationSchedule(self.psi)
+
+    def zero_tp(self, n_joints: int) -> TorquePrimitive:
+        return TorquePrimitive.zeros(n_joints, self.n_basis, self.tau_s, self.alpha_s)
+
+    def check_tp(self, tp: TorquePrimitive) -> None:
+        if tp.n_basis != self.n_basis or not math.isclose(tp.tau_s, self.tau_s):
+            raise InvalidInputError(
+                "tp",
+                f"TP has N={tp.n_basis}, tau={tp.tau_s} s; the plan needs N={self.n_basis}, "
+                f"tau={self.tau_s} s (a TP is tied to its execution time)",
+            )
+
+    def feedforward_nm(self, tp: TorquePrimitive) -> FloatArray:
+        """tau_f(s(t_k)) per step (eq. 8). Shape (L, M)."""
+        return self.psi_normalized @ tp.w.T

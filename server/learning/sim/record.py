@@ -1,0 +1,68 @@
+"""What one execution produced, and its metrics (eq. 14)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from server.learning.validation import FloatArray
+
+
+@dataclass(frozen=True, eq=False)
+class ExecutionRecord:
+    """One execution of L steps. Positions base frame [m]; torques [N m].
+
+    ``p_m``, ``p_dot_m_s`` Shape (L, 3) measured at step k (before its integration);
+    ``eps_nm`` Shape (L, M), the learning signal of eq. 13; ``tau_total_nm`` Shape (L, M)
+    the actuators' total joint torque; ``qpos`` Shape (L, nq).
+    """
+
+    times_s: FloatArray
+    p_d_m: FloatArray
+    p_m: FloatArray
+    p_dot_m_s: FloatArray
+    qpos: FloatArray
+    tau_total_nm: FloatArray
+    eps_nm: FloatArray
+
+    @cached_property
+    def error_norm_m(self) -> FloatArray:
+        """||e(j)|| per step. Shape (L,)."""
+        return np.asarray(np.linalg.norm(self.p_d_m - self.p_m, axis=1))
+
+    @property
+    def e_p(self) -> float:
+        """e_p = sum_j ||e(j)|| over the L steps of the execution (eq. 14) [m]."""
+        return float(self.error_norm_m.sum())
+
+    @property
+    def mean_error_m(self) -> float:
+        return float(self.error_norm_m.mean())
+
+    @property
+    def max_error_m(self) -> float:
+        return float(self.error_norm_m.max())
+
+    @property
+    def final_error_m(self) -> float:
+        return float(self.error_norm_m[-1])
+
+    @property
+    def peak_torque_nm(self) -> FloatArray:
+        """Largest |torque| per joint. Shape (M,)."""
+        return np.asarray(np.abs(self.tau_total_nm).max(axis=0))
+
+    def is_finite(self) -> bool:
+        return bool(
+            np.all(np.isfinite(self.p_m))
+            and np.all(np.isfinite(self.eps_nm))
+            and np.all(np.isfinite(self.tau_total_nm))
+        )
+
+    def decimated_path_m(self, max_points: int = 200) -> FloatArray:
+        """The actual path, at most ``max_points`` samples (end included). Shape (n, 3)."""
+        stride = max(1, int(np.ceil(self.p_m.shape[0] / max_points)))
+        index = np.unique(np.append(np.arange(0, self.p_m.shape[0], stride), self.p_m.shape[0] - 1))
+        return np.asarray(self.p_m[index])

@@ -1,0 +1,1 @@
+"""Figures and files written from protocol reports (matplotlib; outside the pure core)."""
