@@ -15,7 +15,7 @@ from pathlib import Path
 
 RESULTS = Path(__file__).parent / "results" / "latest.json"
 #: Suite modules under bench/, each with ``run() -> dict[str, float]``.
-SUITES: list[str] = ["simulation"]
+SUITES: list[str] = ["simulation", "gpr"]
 
 
 def main(argv: list[str]) -> int:

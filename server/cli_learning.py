@@ -88,3 +88,59 @@ def reproduce_reach(
     )
     for path in paths:
         console.print(f"wrote {path}")
+
+
+@reproduce_app.command("expand")
+def reproduce_expand(
+    out: Annotated[Path, typer.Option(help="Output folder.")],
+    robot: Annotated[str, typer.Option()] = "coman_arm",
+) -> None:
+    """Experiment 2: the 8 reaches learned from zero vs. with GPR (Fig. 4, Fig. 5)."""
+    from server.learning.protocols.expand import run_expand
+    from server.reports.expand import write_expand
+
+    report = run_expand(load_robot(robot))
+    data = report.to_dict()
+    console.print(
+        f"cold iterations {data['cold']['iterations']} (sum {sum(data['cold']['iterations'])})"
+    )
+    console.print(
+        f"warm iterations {data['warm']['iterations']} (sum {sum(data['warm']['iterations'])}), "
+        f"order {data['warm']['order']}"
+    )
+    interior = data["interior"]
+    console.print(
+        f"ratio {data['ratio']:.2f}; interior query {np.round(interior['query'], 4).tolist()}: "
+        f"{interior['iterations']} iterations, first mean error "
+        f"{interior['mean_error_m'] * 1e3:.3f} mm"
+    )
+    for path in write_expand(report, out):
+        console.print(f"wrote {path}")
+
+
+@reproduce_app.command("beyond")
+def reproduce_beyond(
+    out: Annotated[Path, typer.Option(help="Output folder.")],
+    robot: Annotated[str, typer.Option()] = "coman_arm",
+    budget: Annotated[int, typer.Option(help="Queries of the active expansion.")] = 8,
+) -> None:
+    """Beyond the paper: active expansion, and generalization over duration and payload."""
+    import json
+
+    from server.learning.protocols.beyond import beyond_to_dict, run_active, run_duration_payload
+
+    arm = load_robot(robot)
+    active = run_active(arm, budget=budget)
+    variants, n_db = run_duration_payload(arm)
+    data = beyond_to_dict(active, variants, n_db)
+    console.print(f"max std, active : {np.round(active.active.max_std, 3).tolist()}")
+    console.print(f"max std, uniform: {np.round(active.uniform.max_std, 3).tolist()}")
+    for variant in variants:
+        console.print(
+            f"variant {np.round(variant.query, 3).tolist()}: {variant.zero_iterations} iterations "
+            f"from zero, {variant.generalized_iterations} from the GPR estimate"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "beyond.json"
+    path.write_text(json.dumps(data, indent=2) + "\n")
+    console.print(f"wrote {path}")

@@ -31,11 +31,18 @@ class LearningConfig:
     mean_error_m: float = 1e-3
     max_iterations: int = 15
     lam: float = LAMBDA
+    #: Initial RLS covariance P_0 of eq. 11. The paper's P_0 = 1 is in its units: here a
+    #: basis collects sum(psi) ~ 20 per 1 kHz execution, so P_0 = 1 gives the first
+    #: iteration an effective gain of ln(1 + sum psi) ~ 3 times that of later ones and the
+    #: second execution overshoots (measured: 27 mm -> 42 mm). 0.03 ~ 1 / sum(psi) makes the
+    #: first update like the others (RecursiveRegression itself defaults to the paper's 1).
+    p0: float = 0.03
     #: Stop as diverged when e_p grew this many iterations in a row.
     growth_patience: int = 3
 
     def __post_init__(self) -> None:
         positive("mean_error_m", self.mean_error_m)
+        positive("p0", self.p0)
         if self.max_iterations < 1:
             raise InvalidInputError("max_iterations", "must be >= 1")
 
@@ -54,7 +61,11 @@ class IterationLog:
     final_error_m: float
     peak_torque_nm: FloatArray
     tp: TorquePrimitive
+    #: The execution decimated to at most 200 samples: times [s] Shape (n,), actual
+    #: end-effector path [m] Shape (n, 3) (base frame), joint positions Shape (n, nq).
+    times_s: FloatArray
     path_m: FloatArray
+    qpos: FloatArray
     met: bool
 
 
@@ -80,16 +91,19 @@ class LearningResult:
 IterationCallback = Callable[[int, IterationLog], None]
 
 
-def _log(index: int, record: ExecutionRecord, tp: TorquePrimitive, e_c: float) -> IterationLog:
+def _log(iteration: int, record: ExecutionRecord, tp: TorquePrimitive, e_c: float) -> IterationLog:
+    index = record.decimation()
     return IterationLog(
-        index=index,
+        index=iteration,
         e_p=record.e_p,
         mean_error_m=record.mean_error_m,
         max_error_m=record.max_error_m,
         final_error_m=record.final_error_m,
         peak_torque_nm=record.peak_torque_nm,
         tp=tp,
-        path_m=record.decimated_path_m(),
+        times_s=record.times_s[index],
+        path_m=record.p_m[index],
+        qpos=record.qpos[index],
         met=record.e_p < e_c,
     )
 
@@ -122,7 +136,7 @@ def learn(
     tps = list(initial_tps) if initial_tps is not None else [p.zero_tp(M) for p in plans]
     if len(tps) != len(plans):
         raise InvalidInputError("initial_tps", "needs one TP per plan")
-    regressions = [RecursiveRegression(tp.w, lam=config.lam) for tp in tps]
+    regressions = [RecursiveRegression(tp.w, P0=config.p0, lam=config.lam) for tp in tps]
     limit = engine.plant.robot.torque_limit_nm
     traces: list[list[IterationLog]] = [[] for _ in plans]
     results: list[LearningResult | None] = [None] * len(plans)

@@ -61,8 +61,8 @@ class ExecutionRecord:
             and np.all(np.isfinite(self.tau_total_nm))
         )
 
-    def decimated_path_m(self, max_points: int = 200) -> FloatArray:
-        """The actual path, at most ``max_points`` samples (end included). Shape (n, 3)."""
-        stride = max(1, int(np.ceil(self.p_m.shape[0] / max_points)))
-        index = np.unique(np.append(np.arange(0, self.p_m.shape[0], stride), self.p_m.shape[0] - 1))
-        return np.asarray(self.p_m[index])
+    def decimation(self, max_points: int = 200) -> FloatArray:
+        """Indices of at most ``max_points`` evenly spaced steps, the last one included."""
+        n = self.p_m.shape[0]
+        stride = max(1, int(np.ceil(n / max_points)))
+        return np.unique(np.append(np.arange(0, n, stride), n - 1))

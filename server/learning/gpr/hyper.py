@@ -1,0 +1,112 @@
+"""Kernel hyperparameters by maximum marginal likelihood, shared by all outputs.
+
+All P normalised outputs share one kernel k(c, c') = s^2 exp(-|(c - c') / l|^2 / 2) + n^2 d,
+so the log marginal likelihood is the sum over outputs (Rasmussen & Williams eq. 2.30, 5.9):
+
+    log p(Y) = -tr(Y^T K^-1 Y) / 2 - P log|K| / 2 - n P log(2 pi) / 2
+    d/dtheta = tr((A A^T - P K^-1) dK/dtheta) / 2,      A = K^-1 Y
+
+scikit-learn's ``GaussianProcessRegressor`` computes the same sum but forms an (n, n, P)
+tensor per evaluation (0.12 s at n = 100, P = 210 on this machine). Summing over outputs
+first leaves (n, n) matrices only, so hyperparameters are optimised here with sklearn's kernel
+objects and L-BFGS-B, and the posterior is then built by sklearn with ``optimizer=None``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import cholesky, solve_triangular
+from scipy.optimize import minimize
+from sklearn.gaussian_process.kernels import RBF, ConstantKernel, Kernel, WhiteKernel
+
+from server.learning.validation import FloatArray
+
+#: Bounds in normalised units (inputs and outputs have unit std over the examples).
+AMPLITUDE_BOUNDS = (1e-2, 1e2)
+LENGTH_SCALE_BOUNDS = (1e-2, 1e2)
+#: The noise floor keeps K well conditioned when a large database has near-duplicate
+#: queries; 1e-6 of the output variance is far below any learning error we care about.
+NOISE_BOUNDS = (1e-6, 1e-1)
+NOISE_INITIAL = 1e-4
+#: Added to K's diagonal on top of the white kernel, as sklearn's ``alpha`` does.
+JITTER = 1e-10
+
+
+def make_kernel(n_dims: int) -> Kernel:
+    """Constant x RBF (one length scale per query dimension) + white noise."""
+    return ConstantKernel(1.0, AMPLITUDE_BOUNDS) * RBF(
+        np.ones(n_dims), LENGTH_SCALE_BOUNDS
+    ) + WhiteKernel(NOISE_INITIAL, NOISE_BOUNDS)
+
+
+@dataclass(frozen=True)
+class KernelParams:
+    """Fitted hyperparameters in normalised units: s^2, l Shape (K,), n^2."""
+
+    amplitude: float
+    length_scales: FloatArray
+    noise: float
+
+    @classmethod
+    def of(cls, kernel: Kernel) -> KernelParams:
+        params = kernel.get_params()
+        return cls(
+            amplitude=float(params["k1__k1__constant_value"]),
+            length_scales=np.atleast_1d(np.asarray(params["k1__k2__length_scale"], dtype=float)),
+            noise=float(params["k2__noise_level"]),
+        )
+
+
+def shared_log_marginal_likelihood(
+    kernel: Kernel, theta: FloatArray, X: FloatArray, Y: FloatArray
+) -> tuple[float, FloatArray]:
+    """log p(Y | X, theta) and its gradient in theta (log hyperparameters).
+
+    ``X`` Shape (n, K), ``Y`` Shape (n, P), both normalised. -inf if K is not positive definite.
+    ``kernel`` is a working copy whose theta is overwritten (cheaper than cloning per call).
+    """
+    kernel.theta = theta
+    K, K_gradient = kernel(X, eval_gradient=True)
+    n, P = Y.shape
+    K[np.diag_indices_from(K)] += JITTER
+    try:
+        L = cholesky(K, lower=True, check_finite=False)
+    except np.linalg.LinAlgError:
+        return -np.inf, np.zeros_like(theta)
+    # Two triangular solves: scipy's cho_solve is ~30x slower than this for small n here.
+    L_inv = solve_triangular(L, np.eye(n), lower=True, check_finite=False)
+    A = L_inv.T @ (L_inv @ Y)
+    lml = (
+        -0.5 * float(np.sum(Y * A))
+        - P * float(np.sum(np.log(np.diag(L))))
+        - 0.5 * n * P * np.log(2.0 * np.pi)
+    )
+    inner = A @ A.T - P * (L_inv.T @ L_inv)
+    gradient = 0.5 * np.tensordot(inner, K_gradient, axes=([0, 1], [0, 1]))
+    return lml, gradient
+
+
+def fit_hyperparameters(
+    X: FloatArray, Y: FloatArray, *, n_restarts: int, rng: np.random.Generator
+) -> tuple[Kernel, float]:
+    """Maximise the shared log marginal likelihood from the default start + ``n_restarts``
+    log-uniform random starts. Returns the fitted kernel and its log marginal likelihood."""
+    kernel = make_kernel(X.shape[1])
+    bounds = kernel.bounds
+    work = kernel.clone_with_theta(kernel.theta)
+
+    def objective(theta: FloatArray) -> tuple[float, FloatArray]:
+        lml, gradient = shared_log_marginal_likelihood(work, theta, X, Y)
+        if not np.isfinite(lml):
+            return 1e300, np.zeros_like(theta)
+        return -lml, -gradient
+
+    starts = [kernel.theta] + [rng.uniform(bounds[:, 0], bounds[:, 1]) for _ in range(n_restarts)]
+    best_theta, best_value = kernel.theta, np.inf
+    for theta0 in starts:
+        result = minimize(objective, theta0, jac=True, method="L-BFGS-B", bounds=bounds)
+        if np.isfinite(result.fun) and result.fun < best_value:
+            best_theta, best_value = np.clip(result.x, bounds[:, 0], bounds[:, 1]), result.fun
+    return kernel.clone_with_theta(best_theta), -float(best_value)

@@ -1,0 +1,100 @@
+"""Query spaces: what the query c of eq. 15-16 means, so CMPs of different meaning never mix.
+
+A CMP's query lives in a named space whose dimension names carry their units. Two spaces are
+the same only if name *and* dimensions agree: ``goal_offset`` in 2-D and in 3-D are different
+spaces. A CMP may record its space in ``metadata["query_space"]`` (the name, or the full
+``to_dict()`` form); the GPR fit refuses an example that records another space.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from server.learning.errors import InvalidInputError
+from server.learning.validation import FloatArray, finite_array
+
+#: Metadata key under which a CMP names its query space.
+QUERY_SPACE_KEY = "query_space"
+_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
+
+
+@dataclass(frozen=True)
+class QuerySpace:
+    """A named query space; ``dims`` are dimension names with a unit suffix (``dx_m``)."""
+
+    name: str
+    dims: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not _NAME.match(self.name):
+            raise InvalidInputError("query_space.name", f"must match {_NAME.pattern}")
+        dims = tuple(self.dims)
+        if not dims:
+            raise InvalidInputError("query_space.dims", "needs at least one dimension")
+        for dim in dims:
+            if not isinstance(dim, str) or not _NAME.match(dim):
+                raise InvalidInputError("query_space.dims", f"bad dimension name {dim!r}")
+        if len(set(dims)) != len(dims):
+            raise InvalidInputError("query_space.dims", f"repeated dimension in {dims}")
+        object.__setattr__(self, "dims", dims)
+
+    @property
+    def n_dims(self) -> int:
+        return len(self.dims)
+
+    def validate_query(self, query: ArrayLike, field: str = "query") -> FloatArray:
+        """``query`` as a finite array. Shape (n_dims,)."""
+        return finite_array(field, query, (self.n_dims,))
+
+    def check_recorded(self, metadata: Mapping[str, Any], field: str) -> None:
+        """Raise if ``metadata`` records a query space other than this one."""
+        recorded = metadata.get(QUERY_SPACE_KEY)
+        if recorded is None:
+            return
+        if isinstance(recorded, str):
+            same = recorded == self.name
+        elif isinstance(recorded, Mapping):
+            same = (
+                recorded.get("name") == self.name and tuple(recorded.get("dims", ())) == self.dims
+            )
+        else:
+            same = False
+        if not same:
+            raise InvalidInputError(field, f"query space {recorded!r} is not {self.to_dict()}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "dims": list(self.dims)}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> QuerySpace:
+        for key in ("name", "dims"):
+            if key not in data:
+                raise InvalidInputError(f"query_space.{key}", "missing")
+        return cls(name=data["name"], dims=tuple(data["dims"]))
+
+
+#: Goal offset in the plane of the reach protocol, relative to the start [m].
+GOAL_OFFSET_2D = QuerySpace("goal_offset", ("dx_m", "dy_m"))
+#: Goal offset in 3-D [m].
+GOAL_OFFSET_3D = QuerySpace("goal_offset", ("dx_m", "dy_m", "dz_m"))
+#: Goal offset [m], movement duration [s] and added end-effector payload [kg].
+GOAL_DURATION_PAYLOAD = QuerySpace(
+    "goal_duration_payload", ("dx_m", "dy_m", "duration_s", "payload_kg")
+)
+
+
+def query_matrix(queries: ArrayLike, space: QuerySpace, field: str = "queries") -> FloatArray:
+    """Several queries as a finite matrix. Shape (m, n_dims)."""
+    try:
+        array = np.array(queries, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(field, f"not a numeric array ({exc})") from None
+    if array.ndim == 1 and space.n_dims == 1:
+        array = array[:, None]
+    return finite_array(field, array, (None, space.n_dims))

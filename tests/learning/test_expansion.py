@@ -1,0 +1,72 @@
+"""Autonomous database expansion (paper §III) and experiment 2, on coman_arm."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from server.learning.expansion import expand
+from server.learning.gpr.space import GOAL_OFFSET_2D
+from server.learning.protocols.beyond import run_active, run_duration_payload
+from server.learning.protocols.expand import run_expand
+from server.learning.protocols.setup import make_engine, plans_for, reach_dmp
+from server.learning.robots import load_robot
+
+
+@pytest.fixture(scope="module")
+def coman():
+    return load_robot("coman_arm")
+
+
+def test_expansion_starts_from_zero_then_reuses_what_it_learned(coman) -> None:
+    def plan_for(c, _dmp):
+        return plans_for(coman, [reach_dmp(coman, np.array([c[0], c[1], 0.0]))])[0]
+
+    added = []
+    with make_engine(coman, "batched") as engine:
+        steps = expand(
+            engine,
+            GOAL_OFFSET_2D,
+            [[0.14, 0.0], [0.14, 0.0]],
+            plan_for,
+            on_added=lambda i, cmp, step: added.append(i),
+        )
+    first, again = steps
+    assert first.provenance == "zero" and first.result.iterations >= 2
+    # The same query again: GPR over one example returns it, which already meets e_c.
+    assert again.provenance == "generalized" and again.result.iterations == 0
+    assert added == [0, 1]
+    assert again.cmp is not None and again.cmp.metadata["provenance"] == "generalized"
+    assert np.all(np.isfinite(again.cmp.tp.w)) if again.cmp.tp else False
+
+
+def test_expand_protocol(coman) -> None:
+    report = run_expand(coman)
+    data = report.to_dict()
+    assert all(r.converged for r in report.cold)
+    assert all(s.result.converged for s in report.warm)
+    assert data["warm"]["provenance"][0] == "zero"
+    # The 9th query between two learned ones passes e_c from the generalized CMP at once.
+    assert data["interior"]["iterations"] == 0
+    assert data["interior"]["mean_error_m"] < 1e-3  # 1 mm
+    # Measured 27 cold vs 22 warm iterations (ratio 1.23): generalization helps, but the
+    # issue's goal of 2 is not reached (see the closing note of issue 5).
+    assert data["ratio"] >= 1.15
+    assert np.mean([t[0] for t in data["warm"]["mean_error_m"][1:]]) < np.mean(
+        [t[0] for t in data["cold"]["mean_error_m"]]
+    )
+
+
+def test_generalizing_over_duration_and_payload_saves_iterations(coman) -> None:
+    variants, n_db = run_duration_payload(coman, directions_rad=(0.0,))
+    assert n_db == 4
+    (variant,) = variants  # 1.0 s with 0.5 kg, between 0.8/1.2 s and 0/1 kg
+    assert variant.generalized_iterations < variant.zero_iterations
+    assert variant.generalized_first_mean_error_m < 0.25 * variant.zero_first_mean_error_m
+
+
+def test_active_order_shrinks_uncertainty_faster(coman) -> None:
+    comparison = run_active(coman, budget=6)
+    active, uniform = comparison.active.max_std, comparison.uniform.max_std
+    assert active.mean() < uniform.mean()
+    assert active[-1] <= uniform[-1] + 0.05
