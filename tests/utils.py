@@ -102,3 +102,94 @@ def circle_queries(n: int, radius_m: float = 0.2) -> NDArray[np.float64]:
     """``n`` goal offsets evenly on a circle, the layout of the reach protocol. Shape (n, 2)."""
     angles = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
     return radius_m * np.column_stack([np.cos(angles), np.sin(angles)])
+
+
+def iiwa_or_skip():
+    """The iiwa14 robot; skipped without MENAGERIE_ROOT outside CI (make test sets it)."""
+    import os
+
+    import pytest
+
+    from server.learning.robots import load_robot
+
+    if not os.environ.get("MENAGERIE_ROOT") and os.environ.get("CI") != "true":
+        pytest.skip("MENAGERIE_ROOT unset (make test sets it to ../shared/menagerie)")
+    return load_robot("iiwa14")
+
+
+# --- CMP database and REST API (tests/db, tests/api) ---------------------------------------
+
+
+def demonstration_body(
+    *, n_samples: int = 120, duration_s: float = 1.0, offset_m=(0.1, 0.0, 0.0), start_m=None
+) -> dict:
+    """A min-jerk reach as the "demonstration" of POST /api/v1/cmps (base frame, metres).
+
+    The default start is coman_arm's home end-effector position, rounded to 0.1 mm.
+    """
+    start = np.array([0.1596, -0.1387, -0.2062] if start_m is None else start_m, dtype=float)
+    times = np.linspace(0.0, duration_s, n_samples)
+    positions = min_jerk(times, duration_s, start, start + np.asarray(offset_m, dtype=float))
+    return {"times": times.tolist(), "positions": positions.tolist()}
+
+
+def cmp_create_body(*, robot: str = "coman_arm", name: str = "reach", query=(0.1, 0.0), **extra):
+    """A valid POST /api/v1/cmps body; ``extra`` overrides or adds fields."""
+    body = {
+        "robot": robot,
+        "name": name,
+        "query": list(query),
+        "query_space": "goal_offset",
+        "demonstration": demonstration_body(),
+        "n_basis": 20,
+    }
+    body.update(extra)
+    return body
+
+
+def table_snapshot(engine) -> dict[str, list[tuple]]:
+    """Every row of every CMP-database table, ordered: compare before/after a request."""
+    from sqlalchemy import select
+
+    from db.base import Base
+
+    snapshot = {}
+    with engine.connect() as connection:
+        for table in Base.metadata.sorted_tables:
+            rows = connection.execute(select(table).order_by(*table.primary_key.columns))
+            snapshot[table.name] = [tuple(row) for row in rows]
+    return snapshot
+
+
+def free_port() -> int:
+    """A TCP port free right now on 127.0.0.1 (the OS picks it)."""
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def learn_into_provider(provider, job_id: str, *, robot_name: str = "coman_arm", iterations=6):
+    """Run a real short learning job (one reach, batched engine) and feed every iteration to
+    ``provider`` (an InMemoryProvider) as the jobs layer would. Returns the LearningResult."""
+    from server.learning.learner import LearningConfig, learn
+    from server.learning.protocols.setup import make_engine, plans_for, reach_dmp
+    from server.learning.robots import load_robot
+    from web_viewer.provider import IterationFrame, JobSummary
+
+    robot = load_robot(robot_name)
+    plans = plans_for(robot, [reach_dmp(robot, [0.14, 0.0, 0.0])])
+    config = LearningConfig(max_iterations=iterations)
+    provider.add(JobSummary(job_id, robot_name, "running", 0))
+
+    def on_iteration(plan_index, iteration, log):
+        final = log.met or iteration == config.max_iterations - 1
+        desired = plans[plan_index].p_d_m[::10]
+        frame = IterationFrame.from_log(job_id, plan_index, log, desired, final=final)
+        provider.add(JobSummary(job_id, robot_name, "running", iteration + 1), frame)
+
+    (result,) = learn(make_engine(robot, "batched"), plans, config=config, iter_callback=on_iteration)
+    status = "succeeded" if result.converged else "failed"
+    provider.add(JobSummary(job_id, robot_name, status, len(result.trace)))
+    return result

@@ -12,6 +12,7 @@ from server.learning.protocols.reach import run_reach
 from server.learning.protocols.setup import make_engine, plans_for, reach_dmp, reach_offsets_m
 from server.learning.robots import load_robot
 from server.learning.sim.signal import LearningGains
+from tests.utils import iiwa_or_skip
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +80,7 @@ def test_reach_protocol_on_coman_arm(coman) -> None:
 
 
 def test_iiwa14_learns_a_reach() -> None:
-    iiwa = load_robot("iiwa14")
+    iiwa = iiwa_or_skip()
     plans = plans_for(iiwa, [reach_dmp(iiwa, reach_offsets_m(8)[2])])
     with make_engine(iiwa, "batched") as sim:
         (result,) = learn(sim, plans)
