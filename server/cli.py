@@ -47,6 +47,30 @@ def serve(
     uvicorn.run(api_app, host=settings.host, port=settings.port, log_level="info")
 
 
+db_app = typer.Typer(help="The CMP database: schema migrations.")
+app.add_typer(db_app, name="db")
+
+
+@db_app.command("upgrade")
+def db_upgrade(
+    database_url: Annotated[str | None, typer.Option(help="SQLAlchemy database URL.")] = None,
+    revision: Annotated[str, typer.Option(help="Alembic revision to reach.")] = "head",
+) -> None:
+    """Bring the database schema up to date (the service also does it at start)."""
+    from db.engine import Database
+    from db.migrate import current_revision, upgrade
+    from server.settings import Settings
+
+    settings = Settings(database_url=database_url) if database_url else Settings()
+    database = Database.connect(settings.database_url)
+    try:
+        upgrade(database.engine, revision)
+        reached = current_revision(database.engine)
+        console.print(f"database {settings.database_url} at revision {reached}")
+    finally:
+        database.close()
+
+
 register_learning(app)
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
+from typing import Literal
 
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
@@ -22,6 +23,12 @@ class Settings(BaseSettings):
     viewer_port: int = 8080
     #: Largest accepted request body [bytes].
     max_body_bytes: int = 8 * 1024 * 1024
+    #: Who runs jobs: "embedded" (worker processes beside the API, the default),
+    #: "procrastinate" (team mode: `cmpdb worker` processes on a PostgreSQL queue), or
+    #: "none" (jobs stay queued; for tests and read-only replicas).
+    job_runner: Literal["embedded", "procrastinate", "none"] = "embedded"
+    #: Worker processes of the embedded runner.
+    job_workers: int = 2
 
 
 @lru_cache

@@ -170,16 +170,21 @@ def free_port() -> int:
         return int(sock.getsockname()[1])
 
 
-def learn_into_provider(provider, job_id: str, *, robot_name: str = "coman_arm", iterations=6):
-    """Run a real short learning job (one reach, batched engine) and feed every iteration to
-    ``provider`` (an InMemoryProvider) as the jobs layer would. Returns the LearningResult."""
+def learn_into_provider(
+    provider, job_id: str, *, robot_name="coman_arm", iterations=6, offset_m=(0.0, 0.14, 0.0)
+):
+    """Run a real short learning job (one reach by ``offset_m``, batched engine) and feed every
+    iteration to ``provider`` (an InMemoryProvider) as the jobs layer would.
+
+    The default reach is sideways: coman_arm's forearm lies along +x, so a +x reach runs
+    inside the forearm, hidden from a camera. Returns the LearningResult."""
     from server.learning.learner import LearningConfig, learn
     from server.learning.protocols.setup import make_engine, plans_for, reach_dmp
     from server.learning.robots import load_robot
     from web_viewer.provider import IterationFrame, JobSummary
 
     robot = load_robot(robot_name)
-    plans = plans_for(robot, [reach_dmp(robot, [0.14, 0.0, 0.0])])
+    plans = plans_for(robot, [reach_dmp(robot, offset_m)])
     config = LearningConfig(max_iterations=iterations)
     provider.add(JobSummary(job_id, robot_name, "running", 0))
 
@@ -189,7 +194,8 @@ def learn_into_provider(provider, job_id: str, *, robot_name: str = "coman_arm",
         frame = IterationFrame.from_log(job_id, plan_index, log, desired, final=final)
         provider.add(JobSummary(job_id, robot_name, "running", iteration + 1), frame)
 
-    (result,) = learn(make_engine(robot, "batched"), plans, config=config, iter_callback=on_iteration)
+    engine = make_engine(robot, "batched")
+    (result,) = learn(engine, plans, config=config, iter_callback=on_iteration)
     status = "succeeded" if result.converged else "failed"
     provider.add(JobSummary(job_id, robot_name, status, len(result.trace)))
     return result

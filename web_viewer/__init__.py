@@ -1,0 +1,18 @@
+"""Live 3D view of learning jobs (viser): robot, Fig. 2 paths, Fig. 3/5 charts.
+
+A thin adapter: it reads :class:`~web_viewer.provider.ViewerProvider` frames and draws them;
+it owns no learning logic and no storage.
+"""
+
+from web_viewer.app import LiveView
+from web_viewer.provider import InMemoryProvider, IterationFrame, JobSummary, ViewerProvider
+from web_viewer.service import start_viewer
+
+__all__ = [
+    "InMemoryProvider",
+    "IterationFrame",
+    "JobSummary",
+    "LiveView",
+    "ViewerProvider",
+    "start_viewer",
+]

@@ -2,14 +2,53 @@
 
 from __future__ import annotations
 
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
 from fastapi import FastAPI
+from starlette.concurrency import run_in_threadpool
 
+from db.engine import Database
+from db.migrate import upgrade
 from server import __version__
-from server.api.routes import health
+from server.api.body_limit import BodyLimitMiddleware
+from server.api.cache import PublicJsonCache
+from server.api.catalog import RobotCatalog, RobotRegistry
+from server.api.errors import install_problem_handlers
+from server.api.routes import cmps, generalize, health, jobs, robots, transfer
+from server.jobs.runners import JobRunner, make_runner
+from server.jobs.viewer_source import DatabaseViewerProvider
+from server.learning.generalize import GprCache
 from server.settings import Settings, get_settings
+from web_viewer.service import start_viewer
+
+log = logging.getLogger(__name__)
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
+@asynccontextmanager
+async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+    database: Database = app.state.db
+    # The service upgrades the schema at start (`cmpdb db upgrade` does it explicitly).
+    await run_in_threadpool(upgrade, database.engine)
+    runner: JobRunner = app.state.runner
+    interrupted = await run_in_threadpool(runner.start, database)
+    if interrupted:
+        log.warning("jobs interrupted by the last shutdown: %s (POST .../resume)", interrupted)
+    view = start_viewer(app.state.settings, DatabaseViewerProvider(database))
+    app.state.viewer_url = None if view is None else view.url
+    try:
+        yield
+    finally:
+        if view is not None:
+            view.stop()
+        runner.close()
+        database.close()
+
+
+def create_app(
+    settings: Settings | None = None, *, robot_registry: RobotRegistry | None = None
+) -> FastAPI:
     settings = settings or get_settings()
     app = FastAPI(
         title="cmpdb",
@@ -17,7 +56,21 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         summary="Learn, store and generalize Compliant Movement Primitives.",
         openapi_url="/api/v1/openapi.json",
         docs_url="/api/v1/docs",
+        lifespan=lifespan,
     )
     app.state.settings = settings
+    app.state.db = Database.connect(settings.database_url)
+    app.state.robots = RobotCatalog(robot_registry)
+    app.state.cmp_cache = PublicJsonCache()
+    app.state.runner = make_runner(settings)
+    app.state.gpr_cache = GprCache()  # fitted GPR models per (robot, query space, version)
+    install_problem_handlers(app)
+    app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
     app.include_router(health.router, prefix="/api/v1")
+    app.include_router(robots.router, prefix="/api/v1")
+    # transfer first: POST /cmps/import must not be shadowed by /cmps/{cmp_id} routes.
+    app.include_router(transfer.router, prefix="/api/v1")
+    app.include_router(cmps.router, prefix="/api/v1")
+    app.include_router(generalize.router, prefix="/api/v1")
+    app.include_router(jobs.router, prefix="/api/v1")
     return app

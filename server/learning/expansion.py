@@ -87,6 +87,9 @@ def expand(
         if tp0 is None:
             tp0 = plan.zero_tp(engine.plant.n_joints)
         else:
+            # Weights live on the phase s: a TP predicted for another duration is re-tied to
+            # this plan's (a start, not the answer; the learner corrects it).
+            tp0 = TorquePrimitive(w=tp0.w, tau_s=plan.tau_s, alpha_s=plan.alpha_s)
             plan.check_tp(tp0)
 
         def forward(_: int, iteration: int, log: IterationLog, index: int = index) -> None:

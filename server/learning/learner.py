@@ -8,7 +8,7 @@ and returns a frozen trace. It never writes to a database, the network or the sc
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -67,6 +67,9 @@ class IterationLog:
     path_m: FloatArray
     qpos: FloatArray
     met: bool
+    #: The TP the next iteration starts from (after this one's update); None when learning
+    #: stopped here (met e_c or diverged). Filled for the iteration callback.
+    tp_next: TorquePrimitive | None = None
 
 
 @dataclass(frozen=True)
@@ -115,10 +118,13 @@ def _divergence(
         return "diverged: the simulation produced non-finite values"
     if np.any(record.peak_torque_nm > limit_nm * 1.5):
         return "diverged: joint torque beyond 1.5x the motor limit (saturation)"
-    if len(history) > patience and all(
-        b > a for a, b in zip(history[-patience - 1 :], history[-patience:], strict=False)
+    # Growth from a plateau's noise is not divergence: it must also have doubled the best.
+    if (
+        len(history) > patience
+        and all(b > a for a, b in zip(history[-patience - 1 :], history[-patience:], strict=False))
+        and history[-1] > 2.0 * min(history)
     ):
-        return f"diverged: e_p grew for {patience} iterations in a row"
+        return f"diverged: e_p grew for {patience} iterations in a row, past twice its best"
     return None
 
 
@@ -130,7 +136,11 @@ def learn(
     *,
     iter_callback: Callable[[int, int, IterationLog], None] | None = None,
 ) -> list[LearningResult]:
-    """Learn one TP per plan; ``iter_callback(plan_index, iteration, log)`` after each run."""
+    """Learn one TP per plan; ``iter_callback(plan_index, iteration, log)`` after each run.
+
+    Results whose learning stopped early keep the trace up to that iteration; the callback
+    sees every execution once, after its regression update.
+    """
     config = config or LearningConfig()
     M = engine.plant.n_joints
     tps = list(initial_tps) if initial_tps is not None else [p.zero_tp(M) for p in plans]
@@ -151,15 +161,13 @@ def learn(
             records = engine.execute_and_learn(act_plans, [regressions[i] for i in active])
         else:
             records = engine.execute(act_plans, before)
+        logs = {i: _log(iteration, records[j], before[j], e_cs[i]) for j, i in enumerate(active)}
         for j, i in enumerate(active):
-            log = _log(iteration, records[j], before[j], e_cs[i])
-            traces[i].append(log)
-            if iter_callback is not None:
-                iter_callback(i, iteration, log)
+            traces[i].append(logs[i])
             reason = _divergence(
                 records[j], limit, [t.e_p for t in traces[i]], config.growth_patience
             )
-            if log.met:
+            if logs[i].met:
                 results[i] = LearningResult(
                     before[j], True, "converged: e_p < e_c", e_cs[i], tuple(traces[i])
                 )
@@ -181,6 +189,11 @@ def learn(
                     )
                 else:
                     tps[i] = tps[i].with_weights(w)
+            if iter_callback is not None:
+                # After the update, so a runner can persist the TP that learning goes on from.
+                log = replace(logs[i], tp_next=tps[i] if results[i] is None else None)
+                traces[i][-1] = log
+                iter_callback(i, iteration, log)
     for i, result in enumerate(results):
         if result is None:
             results[i] = LearningResult(

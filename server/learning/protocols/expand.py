@@ -120,13 +120,21 @@ def run_expand(
     with make_engine(robot, "batched", nthread=nthread) as engine:
         cold = learn(engine, plans, config=config, iter_callback=tagged("cold"))
         queries = [offsets[i, :2] for i in order]
-        warm = expand(engine, GOAL_OFFSET_2D, queries, plan_for, config=config,
-                      iter_callback=tagged("warm"))
+        warm = expand(
+            engine, GOAL_OFFSET_2D, queries, plan_for, config=config, iter_callback=tagged("warm")
+        )
         database = [step.cmp for step in warm if step.cmp is not None]
         angle = INTERIOR_ANGLE_RAD
         interior_c = REACH_RADIUS_M * np.array([np.cos(angle), np.sin(angle)])
-        (interior,) = expand(engine, GOAL_OFFSET_2D, [interior_c], plan_for, database=database,
-                             config=config, iter_callback=tagged("interior"))
+        (interior,) = expand(
+            engine,
+            GOAL_OFFSET_2D,
+            [interior_c],
+            plan_for,
+            database=database,
+            config=config,
+            iter_callback=tagged("interior"),
+        )
     return ExpandReport(
         robot=robot.name,
         e_c_mean_m=config.mean_error_m,

@@ -1,0 +1,24 @@
+"""Errors of the repository layer (bad input itself raises the core's InvalidInputError)."""
+
+from __future__ import annotations
+
+
+class RecordNotFoundError(LookupError):
+    """No row of ``kind`` has the key ``key``."""
+
+    def __init__(self, kind: str, key: object) -> None:
+        super().__init__(f"{kind} {key!r} not found")
+        self.kind = kind
+        self.key = key
+
+
+class StaleVersionError(Exception):
+    """An update named a version older than the row's: someone else changed it first."""
+
+    def __init__(self, kind: str, key: object, *, expected: int, actual: int | None) -> None:
+        now = "a newer version" if actual is None else f"version {actual}"
+        super().__init__(f"{kind} {key!r} is at {now}; the request was based on version {expected}")
+        self.kind = kind
+        self.key = key
+        self.expected = expected
+        self.actual = actual

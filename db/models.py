@@ -1,0 +1,167 @@
+"""Tables: robots, cmps, jobs, job_iterations (SQLAlchemy 2.0 typed mappings).
+
+Arrays are JSON lists (see :mod:`db`); the DMP and TP columns hold exactly
+``Dmp.to_dict()`` / ``TorquePrimitive.to_dict()`` of the learning core, so a row converts
+back to a validated value type without any reshaping.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from enum import StrEnum
+from typing import Any
+
+from sqlalchemy import (
+    JSON,
+    CheckConstraint,
+    Double,
+    ForeignKey,
+    Index,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import Mapped, mapped_column
+
+from db.base import Base, utcnow
+
+#: Python None is SQL NULL (not the JSON text 'null'), so "IS NULL" means "no TP".
+NULLABLE_JSON = JSON(none_as_null=True)
+
+
+class CmpStatus(StrEnum):
+    UNTRAINED = "untrained"
+    LEARNED = "learned"
+
+
+class Provenance(StrEnum):
+    ZERO = "zero"
+    GENERALIZED = "generalized"
+    LEARNED_FROM_GENERALIZED = "learned_from_generalized"
+    IMPORTED = "imported"
+
+
+class JobStatus(StrEnum):
+    QUEUED = "queued"
+    RUNNING = "running"
+    SUCCEEDED = "succeeded"
+    FAILED = "failed"
+    CANCELLED = "cancelled"
+    INTERRUPTED = "interrupted"
+
+
+def _one_of(column: str, enum: type[StrEnum]) -> CheckConstraint:
+    values = ", ".join(f"'{member.value}'" for member in enum)
+    return CheckConstraint(f"{column} IN ({values})", name=column)
+
+
+class RobotRecord(Base):
+    """A robot model some CMP refers to, seeded from the robot registry on first use."""
+
+    __tablename__ = "robots"
+
+    name: Mapped[str] = mapped_column(String(64), primary_key=True)
+    dof: Mapped[int]
+    joint_names: Mapped[list[str]]
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class CmpRecord(Base):
+    """One compliant movement primitive h(t) = [p_d(t), tau_f(t)] (eq. 1) and its query c."""
+
+    __tablename__ = "cmps"
+    __table_args__ = (
+        _one_of("status", CmpStatus),
+        _one_of("provenance", Provenance),
+        CheckConstraint("query_dim >= 1", name="query_dim"),
+        Index("ix_cmps_robot_query_space", "robot", "query_space"),
+        Index("ix_cmps_robot_status", "robot", "status"),
+        # Ids are never reused (SQLite would reuse the largest after a delete): exported ids,
+        # job results and the API's (id, version) cache stay unambiguous.
+        {"sqlite_autoincrement": True},
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    robot: Mapped[str] = mapped_column(ForeignKey("robots.name", ondelete="RESTRICT"))
+    name: Mapped[str] = mapped_column(String(200))
+    #: Meaning of the query vector (e.g. "goal_offset"); CMPs of one robot and space share
+    #: one dimension, so a GPR over them (eq. 15-16) never mixes spaces.
+    query_space: Mapped[str] = mapped_column(String(64))
+    query_dim: Mapped[int]
+    #: The query c, Shape (query_dim,).
+    query: Mapped[list[float]]
+    #: ``Dmp.to_dict()``: w Shape (D, N), y0 and g Shape (D,) [m], tau_s [s], alpha_z, ...
+    dmp: Mapped[dict[str, Any]]
+    #: ``TorquePrimitive.to_dict()`` (w Shape (M, N) [N m], tau_s, alpha_s), None untrained.
+    tp: Mapped[dict[str, Any] | None] = mapped_column(NULLABLE_JSON)
+    #: Impedance gains the TP was learned with (kp_n_per_m, kd_ns_per_m, ...), None if none.
+    gains: Mapped[dict[str, Any] | None] = mapped_column(NULLABLE_JSON)
+    #: Last verified summed tracking error e_p (eq. 14) [m] and mean error [m].
+    e_p: Mapped[float | None] = mapped_column(Double)
+    mean_error_m: Mapped[float | None] = mapped_column(Double)
+    status: Mapped[str] = mapped_column(String(16), default=CmpStatus.UNTRAINED.value)
+    provenance: Mapped[str] = mapped_column(String(32))
+    source_job_id: Mapped[int | None] = mapped_column(
+        ForeignKey("jobs.id", ondelete="SET NULL"), index=True
+    )
+    #: Free user metadata (JSON object). The attribute avoids SQLAlchemy's ``metadata``.
+    meta: Mapped[dict[str, Any]] = mapped_column("metadata", default=dict)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)
+    #: Optimistic concurrency: every UPDATE checks and increments it.
+    version: Mapped[int] = mapped_column()
+
+    __mapper_args__ = {"version_id_col": version}  # noqa: RUF012
+
+
+class JobRecord(Base):
+    """A background job (learn, expand, ...). The runner that fills it is issue 6."""
+
+    __tablename__ = "jobs"
+    __table_args__ = (
+        _one_of("status", JobStatus),
+        Index("ix_jobs_status", "status"),
+        {"sqlite_autoincrement": True},
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    type: Mapped[str] = mapped_column(String(32))
+    status: Mapped[str] = mapped_column(String(16), default=JobStatus.QUEUED.value)
+    params: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    result_cmp_ids: Mapped[list[int]] = mapped_column(default=list)
+    failure_reason: Mapped[str | None] = mapped_column(Text)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    started_at: Mapped[datetime | None]
+    finished_at: Mapped[datetime | None]
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)
+    #: Set by POST /jobs/{id}/cancel; the runner stops within one iteration.
+    cancel_requested: Mapped[bool] = mapped_column(default=False)
+    #: Every status the job has been in, in order (the SSE stream replays them).
+    status_history: Mapped[list[str]] = mapped_column(default=list)
+    #: Which worker holds it ("embedded:<pid>" or "procrastinate:<job id>").
+    worker: Mapped[str | None] = mapped_column(String(200))
+
+
+class JobIterationRecord(Base):
+    """Metrics of one learning iteration (one execution) and its decimated trajectory."""
+
+    __tablename__ = "job_iterations"
+    __table_args__ = (UniqueConstraint("job_id", "iteration"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), index=True)
+    #: 0-based index of the execution within its job.
+    iteration: Mapped[int]
+    #: Which query of an expand job (0 for learn jobs) and the execution's index within it.
+    query_index: Mapped[int] = mapped_column(default=0)
+    query_iteration: Mapped[int] = mapped_column(default=0)
+    e_p: Mapped[float] = mapped_column(Double)
+    mean_error_m: Mapped[float] = mapped_column(Double)
+    max_error_m: Mapped[float] = mapped_column(Double)
+    final_error_m: Mapped[float] = mapped_column(Double)
+    peak_torque_nm: Mapped[float] = mapped_column(Double)
+    #: TP weights after this iteration's update, Shape (M, N) [N m].
+    tp_w: Mapped[list[list[float]] | None] = mapped_column(NULLABLE_JSON)
+    #: Decimated executed motion: {"times_s": (n,), "positions_m": (n, 3)}.
+    trajectory: Mapped[dict[str, Any] | None] = mapped_column(NULLABLE_JSON)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)

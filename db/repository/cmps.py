@@ -1,0 +1,203 @@
+"""CMP writes: create, update with optimistic concurrency, store a learned TP, delete.
+
+Every value is validated before it is written: DMP and TP go through the learning core's
+value types (which refuse non-finite arrays and wrong shapes), scalars through ``finite``.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Mapping
+from typing import Any
+
+from sqlalchemy.orm import Session
+from sqlalchemy.orm.exc import StaleDataError
+
+from db.engine import json_serializer
+from db.errors import StaleVersionError
+from db.models import CmpRecord, CmpStatus, Provenance
+from db.repository.cmp_queries import get_cmp, query_space_dim
+from db.repository.robots import get_robot
+from server.learning.cmp import Cmp
+from server.learning.dmp import Dmp
+from server.learning.errors import InvalidInputError
+from server.learning.tp import TorquePrimitive
+from server.learning.validation import finite
+
+#: A CMP's DMP moves the end effector in Cartesian space: x, y, z [m].
+CARTESIAN_DIM = 3
+QUERY_SPACE_PATTERN = re.compile(r"^[a-z][a-z0-9_]{0,63}$")
+NAME_MAX_CHARS = 200
+#: Largest accepted metadata object, serialized [bytes].
+METADATA_MAX_BYTES = 64 * 1024
+
+
+def create_cmp(
+    session: Session,
+    *,
+    robot: str,
+    name: str,
+    cmp: Cmp,
+    query_space: str,
+    provenance: Provenance,
+    status: CmpStatus = CmpStatus.UNTRAINED,
+    gains: Mapping[str, Any] | None = None,
+    e_p: float | None = None,
+    mean_error_m: float | None = None,
+    source_job_id: int | None = None,
+) -> CmpRecord:
+    """Insert a CMP of ``robot`` (whose row must exist) and return it with its id.
+
+    Raises InvalidInputError when the query's dimension differs from that of the robot's
+    CMPs in the same ``query_space``, or the DMP/TP do not fit the robot.
+    """
+    robot_record = get_robot(session, name=robot, for_update=True)  # serializes the check
+    _check_name(name)
+    if not QUERY_SPACE_PATTERN.match(query_space):
+        raise InvalidInputError("query_space", f"must match {QUERY_SPACE_PATTERN.pattern}")
+    if cmp.dmp.n_dof != CARTESIAN_DIM:
+        raise InvalidInputError("dmp.w", f"needs {CARTESIAN_DIM} rows (x, y, z)")
+    if cmp.tp is not None and cmp.tp.n_joints != robot_record.dof:
+        raise InvalidInputError("tp.w", f"needs {robot_record.dof} rows, one per joint")
+    if status == CmpStatus.LEARNED and cmp.tp is None:
+        raise InvalidInputError("tp", "a learned CMP needs a torque primitive")
+    known_dim = query_space_dim(session, robot=robot, query_space=query_space)
+    if known_dim is not None and known_dim != cmp.c.size:
+        raise InvalidInputError(
+            "query",
+            f"query space {query_space!r} of robot {robot!r} has dimension {known_dim}, "
+            f"got {cmp.c.size}",
+        )
+    record = CmpRecord(
+        robot=robot,
+        name=name,
+        query_space=query_space,
+        query_dim=int(cmp.c.size),
+        query=cmp.c.tolist(),
+        dmp=cmp.dmp.to_dict(),
+        tp=None if cmp.tp is None else cmp.tp.to_dict(),
+        gains=_json_object("gains", gains) if gains is not None else None,
+        e_p=_optional_error("e_p", e_p),
+        mean_error_m=_optional_error("mean_error_m", mean_error_m),
+        status=CmpStatus(status).value,
+        provenance=Provenance(provenance).value,
+        source_job_id=source_job_id,
+        meta=_json_object("metadata", cmp.metadata),
+    )
+    session.add(record)
+    session.flush()
+    return record
+
+
+def update_cmp(
+    session: Session,
+    *,
+    cmp_id: int,
+    expected_version: int,
+    name: str | None = None,
+    metadata: Mapping[str, Any] | None = None,
+) -> CmpRecord:
+    """Change name and/or metadata if the row is still at ``expected_version``."""
+    record = _at_version(session, cmp_id=cmp_id, expected_version=expected_version)
+    if name is not None:
+        _check_name(name)
+        record.name = name
+    if metadata is not None:
+        record.meta = _json_object("metadata", metadata)
+    _flush_versioned(session, record, expected_version)
+    return record
+
+
+def set_learned_state(
+    session: Session,
+    *,
+    cmp_id: int,
+    expected_version: int,
+    tp: TorquePrimitive,
+    gains: Mapping[str, Any],
+    e_p: float,
+    mean_error_m: float,
+    status: CmpStatus,
+    provenance: Provenance | None = None,
+    source_job_id: int | None = None,
+) -> CmpRecord:
+    """Store a (re)learned TP with its verification errors (for the job runners)."""
+    record = _at_version(session, cmp_id=cmp_id, expected_version=expected_version)
+    robot_dof = get_robot(session, name=record.robot).dof
+    if tp.n_joints != robot_dof:
+        raise InvalidInputError("tp.w", f"needs {robot_dof} rows, one per joint")
+    record.tp = tp.to_dict()
+    record.gains = _json_object("gains", gains)
+    record.e_p = _optional_error("e_p", e_p)
+    record.mean_error_m = _optional_error("mean_error_m", mean_error_m)
+    record.status = CmpStatus(status).value
+    if provenance is not None:
+        record.provenance = Provenance(provenance).value
+    if source_job_id is not None:
+        record.source_job_id = source_job_id
+    _flush_versioned(session, record, expected_version)
+    return record
+
+
+def delete_cmp(session: Session, *, cmp_id: int, expected_version: int | None = None) -> None:
+    if expected_version is None:
+        record = get_cmp(session, cmp_id=cmp_id)
+    else:
+        record = _at_version(session, cmp_id=cmp_id, expected_version=expected_version)
+    session.delete(record)
+    session.flush()
+
+
+def cmp_value(record: CmpRecord) -> Cmp:
+    """The row as the learning core's validated value type."""
+    return Cmp(
+        dmp=Dmp.from_dict(record.dmp),
+        tp=None if record.tp is None else TorquePrimitive.from_dict(record.tp),
+        c=record.query,  # type: ignore[arg-type]  # Cmp converts the list to an array
+        metadata=record.meta,
+    )
+
+
+def _at_version(session: Session, *, cmp_id: int, expected_version: int) -> CmpRecord:
+    record = get_cmp(session, cmp_id=cmp_id)
+    if record.version != expected_version:
+        raise StaleVersionError("cmp", cmp_id, expected=expected_version, actual=record.version)
+    return record
+
+
+def _flush_versioned(session: Session, record: CmpRecord, expected_version: int) -> None:
+    """Flush; the mapper's UPDATE ... WHERE version = expected matches no row if another
+    transaction committed a change after we read the row."""
+    try:
+        session.flush()
+    except StaleDataError:
+        raise StaleVersionError("cmp", record.id, expected=expected_version, actual=None) from None
+
+
+def _check_name(name: str) -> None:
+    if not name.strip() or len(name) > NAME_MAX_CHARS:
+        raise InvalidInputError("name", f"must be 1 to {NAME_MAX_CHARS} characters, not blank")
+
+
+def _optional_error(field: str, value: float | None) -> float | None:
+    if value is None:
+        return None
+    number = finite(field, value)
+    if number < 0.0:
+        raise InvalidInputError(field, f"must be >= 0, got {value!r}")
+    return number
+
+
+def _json_object(field: str, value: Mapping[str, Any]) -> dict[str, Any]:
+    """A JSON object without NaN/Inf, at most METADATA_MAX_BYTES when serialized."""
+    if not isinstance(value, Mapping):
+        raise InvalidInputError(field, "must be a JSON object")
+    try:
+        text = json_serializer(dict(value))
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(field, f"not plain JSON without NaN/Inf ({exc})") from None
+    if len(text.encode()) > METADATA_MAX_BYTES:
+        raise InvalidInputError(field, f"larger than {METADATA_MAX_BYTES} bytes")
+    result: dict[str, Any] = json.loads(text)
+    return result

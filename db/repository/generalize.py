@@ -1,0 +1,79 @@
+"""Reads behind POST /generalize: a robot's learned query spaces with a version token each,
+and the learned CMPs of one space (the examples of eq. 15-16)."""
+
+from __future__ import annotations
+
+from collections.abc import Hashable
+from dataclasses import dataclass
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from db.models import CmpRecord, CmpStatus
+
+
+@dataclass(frozen=True)
+class LearnedSpace:
+    """A query space holding ``count`` learned CMPs of one robot, all of dimension ``dim``.
+
+    ``version`` changes whenever the set of those CMPs or any of them changes: ``count`` and
+    the sum of ids catch deletions and status changes (ids are never reused), the sum of row
+    versions catches every ORM update (each increments its row's version), and the newest
+    ``updated_at`` catches a row turning learned while another one leaves the set.
+    """
+
+    name: str
+    dim: int
+    count: int
+    version: Hashable
+
+
+def learned_spaces(session: Session, *, robot: str) -> list[LearnedSpace]:
+    """Every query space with learned CMPs of ``robot``, ordered by name (one query)."""
+    rows = session.execute(
+        select(
+            CmpRecord.query_space,
+            CmpRecord.query_dim,
+            func.count(),
+            func.sum(CmpRecord.id),
+            func.sum(CmpRecord.version),
+            func.max(CmpRecord.updated_at),
+        )
+        .where(CmpRecord.robot == robot, CmpRecord.status == CmpStatus.LEARNED.value)
+        .group_by(CmpRecord.query_space, CmpRecord.query_dim)
+        .order_by(CmpRecord.query_space)
+    ).all()
+    return [
+        LearnedSpace(
+            name=str(name),
+            dim=int(dim),
+            count=int(count),
+            version=(int(count), int(id_sum), int(version_sum), str(newest)),
+        )
+        for name, dim, count, id_sum, version_sum, newest in rows
+    ]
+
+
+def robot_query_spaces(session: Session, *, robot: str) -> list[str]:
+    """Names of every query space ``robot`` has CMPs in (any status), sorted."""
+    statement = (
+        select(CmpRecord.query_space)
+        .where(CmpRecord.robot == robot)
+        .distinct()
+        .order_by(CmpRecord.query_space)
+    )
+    return [str(name) for name in session.scalars(statement).all()]
+
+
+def learned_cmps(session: Session, *, robot: str, query_space: str) -> list[CmpRecord]:
+    """The learned CMPs of ``robot`` in ``query_space``, ordered by id."""
+    statement = (
+        select(CmpRecord)
+        .where(
+            CmpRecord.robot == robot,
+            CmpRecord.query_space == query_space,
+            CmpRecord.status == CmpStatus.LEARNED.value,
+        )
+        .order_by(CmpRecord.id)
+    )
+    return list(session.scalars(statement).all())

@@ -1,0 +1,215 @@
+"""Jobs and their iterations: create, claim (one runner per job), progress, cancel, finish."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any, cast
+
+from sqlalchemy import CursorResult, func, select, update
+from sqlalchemy.orm import Session
+
+from db.base import utcnow
+from db.errors import RecordNotFoundError
+from db.models import JobIterationRecord, JobRecord, JobStatus
+
+TERMINAL = frozenset({JobStatus.SUCCEEDED, JobStatus.FAILED, JobStatus.CANCELLED})
+
+
+class JobStateError(Exception):
+    """The job is not in a state that allows the request (e.g. resuming a finished job)."""
+
+    def __init__(self, job_id: int, status: str, wanted: str) -> None:
+        super().__init__(f"job {job_id} is {status}; {wanted}")
+        self.job_id = job_id
+        self.status = status
+
+
+def create_job(session: Session, *, type: str, params: Mapping[str, Any]) -> JobRecord:
+    record = JobRecord(
+        type=type,
+        status=JobStatus.QUEUED.value,
+        params=dict(params),
+        result_cmp_ids=[],
+        status_history=[JobStatus.QUEUED.value],
+    )
+    session.add(record)
+    session.flush()
+    return record
+
+
+def get_job(session: Session, *, job_id: int) -> JobRecord:
+    record = session.get(JobRecord, job_id)
+    if record is None:
+        raise RecordNotFoundError("job", job_id)
+    return record
+
+
+def list_jobs(
+    session: Session, *, status: JobStatus | None = None, limit: int = 50, offset: int = 0
+) -> tuple[list[JobRecord], int]:
+    conditions = [] if status is None else [JobRecord.status == status.value]
+    rows = session.scalars(
+        select(JobRecord)
+        .where(*conditions)
+        .order_by(JobRecord.id.desc())
+        .limit(limit)
+        .offset(offset)
+    ).all()
+    count = session.scalar(select(func.count()).select_from(JobRecord).where(*conditions)) or 0
+    return list(rows), int(count)
+
+
+def _set_status(record: JobRecord, status: JobStatus) -> None:
+    record.status = status.value
+    record.status_history = [*record.status_history, status.value]
+
+
+def claim_job(session: Session, *, job_id: int, worker: str) -> bool:
+    """Atomically move a queued job to running for ``worker``; False if someone else did."""
+    result = session.execute(
+        update(JobRecord)
+        .where(JobRecord.id == job_id, JobRecord.status == JobStatus.QUEUED.value)
+        .values(status=JobStatus.RUNNING.value, worker=worker, started_at=utcnow())
+        .execution_options(synchronize_session=False)
+    )
+    if cast(CursorResult[Any], result).rowcount != 1:
+        return False
+    record = get_job(session, job_id=job_id)
+    session.refresh(record)
+    record.status_history = [*record.status_history, JobStatus.RUNNING.value]
+    session.flush()
+    return True
+
+
+def add_iteration(
+    session: Session,
+    *,
+    job_id: int,
+    iteration: int,
+    query_index: int,
+    query_iteration: int,
+    metrics: Mapping[str, float],
+    tp_w: Sequence[Sequence[float]] | None,
+    trajectory: Mapping[str, Any] | None,
+) -> JobIterationRecord:
+    record = JobIterationRecord(
+        job_id=job_id,
+        iteration=iteration,
+        query_index=query_index,
+        query_iteration=query_iteration,
+        e_p=metrics["e_p"],
+        mean_error_m=metrics["mean_error_m"],
+        max_error_m=metrics["max_error_m"],
+        final_error_m=metrics["final_error_m"],
+        peak_torque_nm=metrics["peak_torque_nm"],
+        tp_w=[list(row) for row in tp_w] if tp_w is not None else None,
+        trajectory=dict(trajectory) if trajectory is not None else None,
+    )
+    session.add(record)
+    session.flush()
+    return record
+
+
+def list_iterations(
+    session: Session, *, job_id: int, after: int = -1, limit: int | None = None, offset: int = 0
+) -> list[JobIterationRecord]:
+    statement = (
+        select(JobIterationRecord)
+        .where(JobIterationRecord.job_id == job_id, JobIterationRecord.iteration > after)
+        .order_by(JobIterationRecord.iteration)
+        .offset(offset)
+    )
+    if limit is not None:
+        statement = statement.limit(limit)
+    return list(session.scalars(statement).all())
+
+
+def count_iterations(session: Session, *, job_id: int) -> int:
+    statement = select(func.count()).where(JobIterationRecord.job_id == job_id)
+    return int(session.scalar(statement) or 0)
+
+
+def e_p_series(session: Session, *, job_id: int) -> list[float]:
+    statement = (
+        select(JobIterationRecord.e_p)
+        .where(JobIterationRecord.job_id == job_id)
+        .order_by(JobIterationRecord.iteration)
+    )
+    return [float(v) for v in session.scalars(statement).all()]
+
+
+def request_cancel(session: Session, *, job_id: int) -> JobRecord:
+    """Queued or interrupted jobs are cancelled at once; running ones at their next iteration."""
+    record = get_job(session, job_id=job_id)
+    status = JobStatus(record.status)
+    if status in TERMINAL:
+        raise JobStateError(job_id, record.status, "it can no longer be cancelled")
+    record.cancel_requested = True
+    if status in (JobStatus.QUEUED, JobStatus.INTERRUPTED):
+        finish_job(session, job_id=job_id, status=JobStatus.CANCELLED, reason="cancelled")
+    session.flush()
+    return record
+
+
+def is_cancel_requested(session: Session, *, job_id: int) -> bool:
+    statement = select(JobRecord.cancel_requested).where(JobRecord.id == job_id)
+    return bool(session.scalar(statement))
+
+
+def finish_job(
+    session: Session,
+    *,
+    job_id: int,
+    status: JobStatus,
+    reason: str | None = None,
+    result_cmp_ids: Sequence[int] | None = None,
+) -> JobRecord:
+    record = get_job(session, job_id=job_id)
+    _set_status(record, status)
+    record.failure_reason = reason
+    record.finished_at = utcnow() if status in TERMINAL else None
+    if result_cmp_ids is not None:
+        record.result_cmp_ids = list(result_cmp_ids)
+    session.flush()
+    return record
+
+
+def add_result_cmp(session: Session, *, job_id: int, cmp_id: int) -> None:
+    record = get_job(session, job_id=job_id)
+    record.result_cmp_ids = [*record.result_cmp_ids, cmp_id]
+    session.flush()
+
+
+def interrupt_running(session: Session, *, worker_prefix: str = "embedded:") -> list[int]:
+    """Jobs left running by a dead embedded runner become interrupted (at service start)."""
+    rows = session.scalars(
+        select(JobRecord).where(
+            JobRecord.status == JobStatus.RUNNING.value, JobRecord.worker.startswith(worker_prefix)
+        )
+    ).all()
+    for record in rows:
+        finish_job(
+            session,
+            job_id=record.id,
+            status=JobStatus.INTERRUPTED,
+            reason="the service stopped while the job ran; POST .../resume continues it",
+        )
+    return [record.id for record in rows]
+
+
+def requeue(session: Session, *, job_id: int) -> JobRecord:
+    """An interrupted job back to queued (resume), keeping its iterations."""
+    record = get_job(session, job_id=job_id)
+    if record.status != JobStatus.INTERRUPTED.value:
+        raise JobStateError(job_id, record.status, "only interrupted jobs can be resumed")
+    _set_status(record, JobStatus.QUEUED)
+    record.failure_reason = None
+    record.cancel_requested = False
+    record.params = {**record.params, "resume": True}
+    session.flush()
+    return record
+
+
+def queued_job_ids(session: Session) -> list[int]:
+    statement = select(JobRecord.id).where(JobRecord.status == JobStatus.QUEUED.value)
+    return [int(v) for v in session.scalars(statement.order_by(JobRecord.id)).all()]

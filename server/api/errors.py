@@ -1,0 +1,145 @@
+"""Every error as RFC 9457 ``application/problem+json``, with field paths for 422s."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from http import HTTPStatus
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from db.errors import RecordNotFoundError, StaleVersionError
+from server.api.schemas.common import FieldError, Problem
+from server.learning.errors import InvalidInputError, ModelUnavailableError
+
+PROBLEM_MEDIA_TYPE = "application/problem+json"
+#: RFC 9110 names where Python's HTTPStatus still has the older ones.
+_TITLES = {413: "Content Too Large", 422: "Unprocessable Content"}
+log = logging.getLogger(__name__)
+
+
+def problem_response(
+    request: Request,
+    status: int,
+    detail: str,
+    *,
+    errors: Sequence[FieldError] | None = None,
+    headers: Mapping[str, str] | None = None,
+) -> JSONResponse:
+    body = Problem(
+        title=_TITLES.get(status) or HTTPStatus(status).phrase,
+        status=status,
+        detail=detail,
+        instance=request.url.path,
+        errors=list(errors) if errors is not None else None,
+    )
+    return JSONResponse(
+        body.model_dump(mode="json", exclude_none=True),
+        status_code=status,
+        media_type=PROBLEM_MEDIA_TYPE,
+        headers=dict(headers) if headers else None,
+    )
+
+
+def field_error(path: Sequence[str | int], detail: str, location: str = "body") -> FieldError:
+    parts = [str(part) for part in path]
+    return FieldError(
+        field=".".join(parts),
+        # RFC 6901: "~" and "/" escaped in each token; "" points at the whole body.
+        pointer="".join("/" + part.replace("~", "~0").replace("/", "~1") for part in parts),
+        detail=detail,
+        location=location,
+    )
+
+
+class QueryParameterError(InvalidInputError):
+    """Bad input in the query string (InvalidInputError is taken to be about the body)."""
+
+
+@contextmanager
+def field_prefix(prefix: str) -> Iterator[None]:
+    """Re-raise the core's InvalidInputError with its field placed under ``prefix``.
+
+    The core names its own arguments ("times", "positions (duration)"); the client needs
+    the path in its request body ("demonstration.times").
+    """
+    try:
+        yield
+    except InvalidInputError as exc:
+        raise InvalidInputError(f"{prefix}.{_core_field(exc.field)}", exc.message) from None
+
+
+@contextmanager
+def fields_renamed(names: dict[str, str]) -> Iterator[None]:
+    """Re-raise the core's InvalidInputError for field ``old`` as one for ``names[old]``."""
+    try:
+        yield
+    except InvalidInputError as exc:
+        field = _core_field(exc.field)
+        if field not in names:
+            raise
+        raise InvalidInputError(names[field], exc.message) from None
+
+
+def _core_field(field: str) -> str:
+    return field.split(" (", 1)[0]
+
+
+async def _on_request_validation(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, RequestValidationError)
+    errors = []
+    for item in exc.errors():
+        location, *path = item.get("loc", ("body",))
+        errors.append(field_error(path, str(item.get("msg", "invalid")), str(location)))
+    detail = "; ".join(f"{error.field or error.location}: {error.detail}" for error in errors)
+    return problem_response(request, 422, detail or "invalid request", errors=errors)
+
+
+async def _on_invalid_input(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, InvalidInputError)
+    field = _core_field(exc.field)
+    location = "query" if isinstance(exc, QueryParameterError) else "body"
+    error = field_error(field.split("."), exc.message, location)
+    return problem_response(request, 422, f"{field}: {exc.message}", errors=[error])
+
+
+async def _on_not_found(request: Request, exc: Exception) -> JSONResponse:
+    return problem_response(request, 404, str(exc))
+
+
+async def _on_stale(request: Request, exc: Exception) -> JSONResponse:
+    return problem_response(request, 409, str(exc))
+
+
+async def _on_model_unavailable(request: Request, exc: Exception) -> JSONResponse:
+    return problem_response(request, 503, str(exc))
+
+
+async def _on_http(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, StarletteHTTPException)
+    detail = exc.detail if isinstance(exc.detail, str) else HTTPStatus(exc.status_code).phrase
+    return problem_response(request, exc.status_code, detail, headers=exc.headers)
+
+
+async def _on_unexpected(request: Request, exc: Exception) -> JSONResponse:
+    log.exception("unhandled error on %s %s", request.method, request.url.path, exc_info=exc)
+    return problem_response(request, 500, "internal error; the request changed nothing")
+
+
+def install_problem_handlers(app: FastAPI) -> None:
+    handlers: dict[Any, Any] = {
+        RequestValidationError: _on_request_validation,
+        InvalidInputError: _on_invalid_input,
+        RecordNotFoundError: _on_not_found,
+        StaleVersionError: _on_stale,
+        ModelUnavailableError: _on_model_unavailable,
+        StarletteHTTPException: _on_http,
+        Exception: _on_unexpected,
+    }
+    for exc_type, handler in handlers.items():
+        app.add_exception_handler(exc_type, handler)

@@ -1,0 +1,151 @@
+"""/cmps: create from a demonstration, list, read, patch (optimistic), delete, trajectory."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Response
+
+from db.models import CmpRecord, CmpStatus, Provenance
+from db.repository import cmp_queries as queries
+from db.repository import cmps as repo
+from db.repository.robots import ensure_robot
+from server.api.cache import PublicJsonCache
+from server.api.convert import cmp_public
+from server.api.deps import CacheDep, CatalogDep, DatabaseDep, ReadSessionDep, SessionDep
+from server.api.errors import QueryParameterError, field_prefix, fields_renamed
+from server.api.schemas.cmps import (
+    MAX_SAMPLES,
+    CmpCreate,
+    CmpPublic,
+    CmpsPublic,
+    CmpStatusName,
+    CmpUpdate,
+    TrajectoryPublic,
+)
+from server.api.schemas.common import problem_responses
+from server.learning.cmp import Cmp
+from server.learning.dmp import Dmp
+
+router = APIRouter(prefix="/cmps", tags=["cmps"])
+#: Largest page of GET /cmps.
+MAX_PAGE = 500
+
+
+@router.post("", status_code=201, responses=problem_responses(413, 422, 503))
+def create_cmp(
+    body: CmpCreate, session: SessionDep, catalog: CatalogDep, response: Response
+) -> CmpPublic:
+    """Fit the DMP (eq. 2-6) to the demonstration and store an untrained CMP (no TP yet)."""
+    robot = catalog.describe(body.robot)
+    demo = body.demonstration
+    with field_prefix("demonstration"):
+        dmp = Dmp.fit(demo.times, demo.positions, n_basis=body.n_basis)
+    with fields_renamed({"c": "query"}):
+        cmp = Cmp(dmp=dmp, tp=None, c=body.query, metadata=body.metadata)  # type: ignore[arg-type]
+    ensure_robot(session, name=robot.name, dof=robot.dof, joint_names=robot.joint_names)
+    record = repo.create_cmp(
+        session,
+        robot=robot.name,
+        name=body.name,
+        cmp=cmp,
+        query_space=body.query_space,
+        provenance=Provenance.ZERO,
+    )
+    session.commit()
+    response.headers["Location"] = f"/api/v1/cmps/{record.id}"
+    return cmp_public(record)
+
+
+@router.get("", response_model=CmpsPublic, responses=problem_responses(422))
+def list_cmps(
+    session: ReadSessionDep,
+    catalog: CatalogDep,
+    cache: CacheDep,
+    robot: str | None = None,
+    status: CmpStatusName | None = None,
+    query_space: str | None = None,
+    limit: Annotated[int, Query(ge=1, le=MAX_PAGE)] = 50,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> Response:
+    """One page of CMPs (full records) ordered by id; ``count`` covers all pages."""
+    if robot is not None and robot not in catalog.names():
+        raise QueryParameterError("robot", f"unknown robot {robot!r}")
+    keys, count = queries.list_cmp_versions(
+        session,
+        robot=robot,
+        status=None if status is None else CmpStatus(status),
+        query_space=query_space,
+        limit=limit,
+        offset=offset,
+    )
+    bodies = {cmp_id: cache.get(cmp_id, version) for cmp_id, version in keys}
+    missing = [cmp_id for cmp_id, body in bodies.items() if body is None]
+    for record in queries.get_cmps(session, cmp_ids=missing):
+        bodies[record.id] = _cache_public(cache, record)
+    # Under READ COMMITTED (PostgreSQL) a row may be deleted between the two queries: it is
+    # left out rather than answered from a stale cache entry.
+    data = b",".join(body for body in bodies.values() if body is not None)
+    return Response(b'{"data":[%b],"count":%d}' % (data, count), media_type="application/json")
+
+
+@router.get("/{cmp_id}", response_model=CmpPublic, responses=problem_responses(404))
+def get_cmp(cmp_id: int, database: DatabaseDep, cache: CacheDep) -> Response:
+    # The hot path: one integer from the database over a plain connection (no ORM session),
+    # the body from memory (see api.cache).
+    with database.engine.connect() as connection:
+        version = queries.get_cmp_version(connection, cmp_id=cmp_id)
+    body = cache.get(cmp_id, version)
+    if body is None:
+        with database.read() as session:
+            body = _cache_public(cache, queries.get_cmp(session, cmp_id=cmp_id))
+    return Response(body, media_type="application/json")
+
+
+def _cache_public(cache: PublicJsonCache, record: CmpRecord) -> bytes:
+    body = cmp_public(record).model_dump_json().encode()
+    cache.put(record.id, record.version, body)
+    return body
+
+
+@router.patch("/{cmp_id}", responses=problem_responses(404, 409, 422))
+def update_cmp(cmp_id: int, body: CmpUpdate, session: SessionDep) -> CmpPublic:
+    """Rename or replace the metadata; 409 when ``version`` is not the current one."""
+    record = repo.update_cmp(
+        session,
+        cmp_id=cmp_id,
+        expected_version=body.version,
+        name=body.name,
+        metadata=body.metadata,
+    )
+    session.commit()
+    return cmp_public(record)
+
+
+@router.delete("/{cmp_id}", status_code=204, responses=problem_responses(404, 409))
+def delete_cmp(
+    cmp_id: int,
+    session: SessionDep,
+    version: Annotated[int | None, Query(ge=1, description="delete only at this version")] = None,
+) -> Response:
+    repo.delete_cmp(session, cmp_id=cmp_id, expected_version=version)
+    session.commit()
+    return Response(status_code=204)
+
+
+@router.get("/{cmp_id}/trajectory", responses=problem_responses(404, 422))
+def get_trajectory(
+    cmp_id: int,
+    session: ReadSessionDep,
+    dt: Annotated[float, Query(gt=0.0, le=1.0, description="sample period [s]")] = 0.01,
+) -> TrajectoryPublic:
+    """Integrate the DMP (eq. 2-4) from the demonstration's start to its goal."""
+    dmp = Dmp.from_dict(queries.get_cmp(session, cmp_id=cmp_id).dmp)
+    if dmp.tau_s / dt > MAX_SAMPLES:
+        raise QueryParameterError("dt", f"gives more than {MAX_SAMPLES} samples for tau")
+    motion = dmp.rollout(dt)
+    return TrajectoryPublic(
+        times=motion.times_s.tolist(),
+        positions=motion.p_d.tolist(),
+        velocities=motion.p_dot_d.tolist(),
+    )

@@ -1,0 +1,170 @@
+"""/jobs: launch learn and expand jobs, read their progress, cancel, resume, stream events."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import numpy as np
+from fastapi import APIRouter, HTTPException, Query, Request
+from fastapi.responses import StreamingResponse
+
+from db.models import JobRecord, JobStatus
+from db.repository import jobs as repo
+from db.repository.cmp_queries import get_cmp
+from server.api.deps import CatalogDep, DatabaseDep, ReadSessionDep, SessionDep
+from server.api.events import job_events
+from server.api.schemas.common import problem_responses
+from server.api.schemas.jobs import (
+    ExpandJobCreate,
+    JobAccepted,
+    JobCreate,
+    JobIterationPublic,
+    JobIterationsPublic,
+    JobPublic,
+    JobsPublic,
+    JobStatusName,
+)
+from server.jobs.examples import learned_examples
+from server.jobs.spaces import default_expand_space, space_for
+from server.learning.errors import InvalidInputError
+
+router = APIRouter(prefix="/jobs", tags=["jobs"])
+MAX_PAGE = 200
+
+
+def _public(record: JobRecord, e_p: list[float]) -> JobPublic:
+    return JobPublic(
+        id=record.id,
+        type=record.type,
+        status=record.status,  # type: ignore[arg-type]
+        iterations_done=len(e_p),
+        e_p=e_p,
+        result_cmp_ids=list(record.result_cmp_ids),
+        failure_reason=record.failure_reason,
+        params=dict(record.params),
+        created_at=record.created_at,
+        started_at=record.started_at,
+        finished_at=record.finished_at,
+    )
+
+
+@router.post("", status_code=202, responses=problem_responses(404, 409, 422))
+def create_job(
+    body: JobCreate,
+    request: Request,
+    session: SessionDep,
+    database: DatabaseDep,
+    catalog: CatalogDep,
+) -> JobAccepted:
+    """Queue a learning job; its iterations stream at GET /jobs/{id}/events."""
+    params = body.model_dump(exclude_none=True)
+    if isinstance(body, ExpandJobCreate):
+        robot = catalog.describe(body.robot)
+        dims = {len(q) for q in body.queries}
+        if len(dims) != 1:
+            raise InvalidInputError("queries", "all queries need the same dimension")
+        default_expand_space(dims.pop())  # validates the dimension
+        if not np.all(np.isfinite(np.asarray(body.queries))):
+            raise InvalidInputError("queries", "contains NaN or Inf")
+        params["robot"] = robot.name
+    else:
+        cmp = get_cmp(session, cmp_id=body.cmp_id)
+        params["robot"] = cmp.robot
+        if body.init == "generalized":
+            space = space_for(cmp.query_space, cmp.query_dim)
+            if not learned_examples(database, robot=cmp.robot, space=space, exclude_id=cmp.id):
+                raise HTTPException(
+                    409,
+                    f"no learned CMPs of robot {cmp.robot!r} in query "
+                    f"space {cmp.query_space!r} to generalize from",
+                )
+    record = repo.create_job(session, type=body.type, params=params)
+    session.commit()  # the runner reads it from another connection
+    request.app.state.runner.submit(record.id)
+    return JobAccepted(id=record.id, status="queued")
+
+
+@router.get("")
+def list_jobs(
+    session: ReadSessionDep,
+    status: JobStatusName | None = None,
+    limit: Annotated[int, Query(ge=1, le=MAX_PAGE)] = 50,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> JobsPublic:
+    records, count = repo.list_jobs(
+        session, status=None if status is None else JobStatus(status), limit=limit, offset=offset
+    )
+    data = [_public(r, repo.e_p_series(session, job_id=r.id)) for r in records]
+    return JobsPublic(data=data, count=count)
+
+
+@router.get("/{job_id}", responses=problem_responses(404))
+def read_job(job_id: int, session: ReadSessionDep) -> JobPublic:
+    record = repo.get_job(session, job_id=job_id)
+    return _public(record, repo.e_p_series(session, job_id=job_id))
+
+
+@router.get("/{job_id}/iterations", responses=problem_responses(404))
+def read_iterations(
+    job_id: int,
+    session: ReadSessionDep,
+    limit: Annotated[int, Query(ge=1, le=MAX_PAGE)] = 50,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> JobIterationsPublic:
+    repo.get_job(session, job_id=job_id)  # 404 for unknown jobs
+    rows = repo.list_iterations(session, job_id=job_id, limit=limit, offset=offset)
+    data = [
+        JobIterationPublic(
+            iteration=r.iteration,
+            query_index=r.query_index,
+            query_iteration=r.query_iteration,
+            e_p=r.e_p,
+            mean_error_m=r.mean_error_m,
+            max_error_m=r.max_error_m,
+            final_error_m=r.final_error_m,
+            peak_torque_nm=r.peak_torque_nm,
+            tp_w=r.tp_w,
+            trajectory=r.trajectory,
+        )
+        for r in rows
+    ]
+    return JobIterationsPublic(data=data, count=repo.count_iterations(session, job_id=job_id))
+
+
+@router.post("/{job_id}/cancel", status_code=202, responses=problem_responses(404, 409))
+def cancel_job(job_id: int, session: SessionDep) -> JobAccepted:
+    """Queued jobs are cancelled at once, running ones within one iteration."""
+    try:
+        record = repo.request_cancel(session, job_id=job_id)
+    except repo.JobStateError as exc:
+        raise HTTPException(409, str(exc)) from None
+    session.commit()
+    return JobAccepted(id=record.id, status=record.status)  # type: ignore[arg-type]
+
+
+@router.post("/{job_id}/resume", status_code=202, responses=problem_responses(404, 409))
+def resume_job(job_id: int, request: Request, session: SessionDep) -> JobAccepted:
+    """Continue an interrupted job from its last persisted TP."""
+    try:
+        record = repo.requeue(session, job_id=job_id)
+    except repo.JobStateError as exc:
+        raise HTTPException(409, str(exc)) from None
+    session.commit()
+    request.app.state.runner.submit(job_id)
+    return JobAccepted(id=record.id, status="queued")
+
+
+@router.get("/{job_id}/events", responses=problem_responses(404))
+def stream_events(job_id: int, request: Request, session: ReadSessionDep) -> StreamingResponse:
+    """Server-Sent Events: ``iteration`` per execution, ``status`` per status change.
+
+    Event ids are ``<iterations sent>.<statuses sent>``; reconnect with ``Last-Event-ID``
+    to resume. A finished job's stream replays its history and ends.
+    """
+    repo.get_job(session, job_id=job_id)
+    last = request.headers.get("last-event-id")
+    return StreamingResponse(
+        job_events(request.app.state.db, job_id, last_event_id=last, request=request),
+        media_type="text/event-stream",
+        headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
+    )

@@ -1,0 +1,53 @@
+"""/cmps/{id}/export and /cmps/import: the exchange format of server.api.schemas.transfer."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Response
+
+from db.models import CmpStatus, Provenance
+from db.repository import cmp_queries as queries
+from db.repository import cmps as repo
+from db.repository.robots import ensure_robot
+from server.api.convert import cmp_export, cmp_public
+from server.api.deps import CatalogDep, ReadSessionDep, SessionDep
+from server.api.errors import fields_renamed
+from server.api.schemas.cmps import CmpPublic
+from server.api.schemas.common import problem_responses
+from server.api.schemas.transfer import CmpExport
+from server.learning.cmp import Cmp
+
+router = APIRouter(prefix="/cmps", tags=["cmps"])
+
+
+@router.post("/import", status_code=201, responses=problem_responses(413, 422, 503))
+def import_cmp(
+    body: CmpExport, session: SessionDep, catalog: CatalogDep, response: Response
+) -> CmpPublic:
+    """Store an exported CMP as a new one (new id, version 1, provenance ``imported``)."""
+    robot = catalog.describe(body.robot)
+    document = body.model_dump(include={"dmp", "tp", "metadata"})
+    document["c"] = body.query
+    with fields_renamed({"c": "query"}):
+        cmp = Cmp.from_dict(document)
+    ensure_robot(session, name=robot.name, dof=robot.dof, joint_names=robot.joint_names)
+    record = repo.create_cmp(
+        session,
+        robot=robot.name,
+        name=body.name,
+        cmp=cmp,
+        query_space=body.query_space,
+        provenance=Provenance.IMPORTED,
+        status=CmpStatus(body.status),
+        gains=body.gains,
+        e_p=body.e_p,
+        mean_error_m=body.mean_error_m,
+    )
+    session.commit()
+    response.headers["Location"] = f"/api/v1/cmps/{record.id}"
+    return cmp_public(record)
+
+
+@router.get("/{cmp_id}/export", responses=problem_responses(404))
+def export_cmp(cmp_id: int, session: ReadSessionDep, response: Response) -> CmpExport:
+    response.headers["Content-Disposition"] = f'attachment; filename="cmp-{cmp_id}.json"'
+    return cmp_export(queries.get_cmp(session, cmp_id=cmp_id))

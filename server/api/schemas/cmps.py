@@ -1,0 +1,147 @@
+"""CMP schemas by role: CmpCreate (POST), CmpUpdate (PATCH), CmpPublic / CmpsPublic (reads)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+from pydantic.json_schema import JsonDict
+
+from server.api.schemas.common import STRICT_INPUT, Matrix, Metadata, Vector
+
+CmpStatusName = Literal["untrained", "learned"]
+ProvenanceName = Literal["zero", "generalized", "learned_from_generalized", "imported"]
+QuerySpace = Annotated[
+    str,
+    Field(
+        pattern=r"^[a-z][a-z0-9_]{0,63}$",
+        description="Meaning of the query (e.g. goal_offset); CMPs of one robot and space "
+        "share the query dimension.",
+    ),
+]
+Position = Annotated[list[float], Field(min_length=3, max_length=3, description="x, y, z [m]")]
+#: Longest demonstration accepted [samples].
+MAX_SAMPLES = 100_000
+
+_DMP_EXAMPLE: JsonDict = {
+    "w": [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]],
+    "y0": [0.16, -0.14, -0.21],
+    "g": [0.26, -0.14, -0.21],
+    "tau_s": 1.0,
+    "alpha_z": 48.0,
+    "beta_z": 12.0,
+    "alpha_x": 3.0,
+}
+
+
+class DmpModel(BaseModel):
+    """The DMP (eq. 2-6), exactly ``Dmp.to_dict()``: w Shape (3, N), y0/g [m], tau_s [s]."""
+
+    model_config = ConfigDict(**STRICT_INPUT, json_schema_extra={"examples": [_DMP_EXAMPLE]})
+
+    w: Matrix
+    y0: Vector
+    g: Vector
+    tau_s: float
+    alpha_z: float
+    beta_z: float
+    alpha_x: float
+
+
+class TpModel(BaseModel):
+    """The torque primitive (eq. 8-9): w Shape (M joints, N) [N m], tau_s [s], alpha_s."""
+
+    model_config = STRICT_INPUT
+
+    w: Matrix
+    tau_s: float
+    alpha_s: float
+
+
+class Demonstration(BaseModel):
+    """Absolute end-effector positions in the robot's base frame [m] at ``times`` [s]."""
+
+    model_config = STRICT_INPUT
+
+    times: list[float] = Field(min_length=2, max_length=MAX_SAMPLES)
+    positions: list[Position] = Field(min_length=2, max_length=MAX_SAMPLES)
+
+
+class CmpCreate(BaseModel):
+    model_config = ConfigDict(
+        **STRICT_INPUT,
+        json_schema_extra={
+            "examples": [
+                {
+                    "robot": "coman_arm",
+                    "name": "reach 10 cm at 0 deg",
+                    "query": [0.1, 0.0],
+                    "query_space": "goal_offset",
+                    "demonstration": {
+                        "times": [0.0, 0.25, 0.5, 0.75, 1.0],
+                        "positions": [
+                            [0.16, -0.14, -0.21],
+                            [0.17, -0.14, -0.21],
+                            [0.21, -0.14, -0.21],
+                            [0.25, -0.14, -0.21],
+                            [0.26, -0.14, -0.21],
+                        ],
+                    },
+                    "n_basis": 4,
+                }
+            ]
+        },
+    )
+
+    robot: str = Field(min_length=1, max_length=64)
+    name: str = Field(min_length=1, max_length=200)
+    query: Vector = Field(min_length=1, max_length=64, description="the query c")
+    query_space: QuerySpace = "custom"
+    demonstration: Demonstration
+    n_basis: int = Field(30, ge=2, le=500, description="number of DMP basis functions N")
+    metadata: Metadata = Field(default_factory=dict)
+
+
+class CmpUpdate(BaseModel):
+    model_config = ConfigDict(
+        **STRICT_INPUT,
+        json_schema_extra={"examples": [{"name": "reach, renamed", "version": 1}]},
+    )
+
+    name: str | None = Field(None, min_length=1, max_length=200)
+    metadata: Metadata | None = None
+    version: int = Field(ge=1, description="the version the change is based on (409 if stale)")
+
+
+class CmpPublic(BaseModel):
+    id: int
+    robot: str
+    name: str
+    query_space: str
+    query: Vector
+    status: CmpStatusName
+    provenance: ProvenanceName
+    version: int
+    dmp: DmpModel
+    tp: TpModel | None
+    gains: dict[str, float] | None = Field(description="gains the TP was learned with")
+    e_p: float | None = Field(description="last verified summed tracking error (eq. 14) [m]")
+    mean_error_m: float | None
+    source_job_id: int | None
+    metadata: dict[str, object]
+    created_at: datetime
+    updated_at: datetime
+
+
+class CmpsPublic(BaseModel):
+    data: list[CmpPublic]
+    count: int = Field(description="number of CMPs matching the filters (all pages)")
+
+
+class TrajectoryPublic(BaseModel):
+    """The DMP's desired motion from the demonstration's start, sampled every ``dt`` [s]."""
+
+    times: Vector = Field(description="[s], Shape (n,)")
+    positions: Matrix = Field(description="p_d [m], Shape (n, 3), base frame")
+    velocities: Matrix = Field(description="p_dot_d [m/s], Shape (n, 3)")

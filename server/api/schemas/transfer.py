@@ -1,0 +1,44 @@
+"""The CMP exchange format of GET /cmps/{id}/export and POST /cmps/import.
+
+Version 1, one JSON object::
+
+    {"schema_version": 1, "robot": str, "name": str, "query_space": str,
+     "query": [float, ...], "dmp": {Dmp.to_dict()}, "tp": {TorquePrimitive.to_dict()} | null,
+     "gains": {str: float} | null, "e_p": float | null, "mean_error_m": float | null,
+     "status": "untrained" | "learned", "provenance": str, "metadata": {...}}
+
+Floats are written as the shortest decimal that reads back to the same float64, so
+export -> import -> export reproduces every number bit for bit. An imported CMP gets a new
+id and version 1 and the provenance ``imported``; everything else is kept as written.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, Field
+
+from server.api.schemas.cmps import CmpStatusName, DmpModel, ProvenanceName, QuerySpace, TpModel
+from server.api.schemas.common import STRICT_INPUT, Metadata, Vector
+
+SCHEMA_VERSION: Literal[1] = 1
+
+
+class CmpExport(BaseModel):
+    model_config = STRICT_INPUT
+
+    schema_version: Literal[1] = Field(description="version of this format")
+    robot: str = Field(min_length=1, max_length=64)
+    name: str = Field(min_length=1, max_length=200)
+    query_space: QuerySpace
+    query: Vector = Field(min_length=1, max_length=64)
+    dmp: DmpModel
+    tp: TpModel | None
+    gains: dict[str, float] | None = None
+    e_p: float | None = None
+    mean_error_m: float | None = None
+    status: CmpStatusName = "untrained"
+    provenance: ProvenanceName = Field(
+        "imported", description="where the exported CMP came from (informational on import)"
+    )
+    metadata: Metadata = Field(default_factory=dict)

@@ -1,0 +1,37 @@
+"""``cmpdb worker``: a procrastinate worker of the team-shared database (team mode)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+from rich.console import Console
+
+console = Console()
+
+
+def register(app: typer.Typer) -> None:
+    app.command("worker")(worker)
+
+
+def worker(
+    database_url: Annotated[
+        str | None, typer.Option(help="PostgreSQL URL (default: CMPDB_DATABASE_URL).")
+    ] = None,
+    concurrency: Annotated[int, typer.Option(help="Jobs run at once by this process.")] = 1,
+    burst: Annotated[bool, typer.Option(help="Exit when the queue is empty.")] = False,
+) -> None:
+    """Take learning jobs from the PostgreSQL queue until stopped."""
+    from db.engine import Database
+    from db.migrate import upgrade
+    from server.jobs.distributed import run_worker
+    from server.settings import Settings
+
+    url = database_url or Settings().database_url
+    database = Database.connect(url)
+    try:
+        upgrade(database.engine)
+    finally:
+        database.close()
+    console.print(f"cmpdb worker on {url} (concurrency {concurrency})")
+    run_worker(url, concurrency=concurrency, wait=not burst)

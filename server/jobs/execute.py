@@ -1,0 +1,242 @@
+"""The job function: run one learn or expand job against the database, start to finish."""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable
+from dataclasses import asdict
+from typing import Any
+
+import numpy as np
+
+from db.engine import Database
+from db.models import CmpRecord, CmpStatus, JobStatus, Provenance
+from db.repository.cmp_queries import get_cmp
+from db.repository.cmps import cmp_value, create_cmp, set_learned_state
+from db.repository.jobs import add_result_cmp, claim_job, finish_job, get_job, list_iterations
+from server.jobs.examples import learned_examples
+from server.jobs.progress import JobCancelledError, Progress
+from server.jobs.spaces import default_expand_space, movement_for, space_for
+from server.learning.cmp import Cmp
+from server.learning.dmp import Dmp
+from server.learning.errors import CmpError
+from server.learning.expansion import expand
+from server.learning.gpr.model import GprModel
+from server.learning.learner import IterationLog, LearningConfig, learn
+from server.learning.protocols.setup import learning_gains, make_engine
+from server.learning.robots import Robot, load_robot
+from server.learning.sim.plan import ExecutionPlan
+from server.learning.tp import TorquePrimitive
+from server.learning.validation import FloatArray
+
+log = logging.getLogger(__name__)
+DEFAULT_MEAN_ERROR_M = 1e-3
+DEFAULT_MAX_ITERATIONS = 15
+
+
+def run_job(
+    database: Database | str,
+    job_id: int,
+    *,
+    worker: str | None = None,
+    should_abort: Callable[[], bool] | None = None,
+) -> str:
+    """Claim job ``job_id`` and run it; returns its final status (or "not claimed")."""
+    db = Database.connect(database) if isinstance(database, str) else database
+    worker = worker or f"embedded:{os.getpid()}"
+    try:
+        with db.transaction() as session:
+            if not claim_job(session, job_id=job_id, worker=worker):
+                return "not claimed"
+        progress = Progress.resume(db, job_id, should_abort or (lambda: False))
+        try:
+            with db.read() as session:
+                job = get_job(session, job_id=job_id)
+                kind, params = job.type, dict(job.params)
+            if kind == "learn":
+                status, reason, ids = _learn_job(db, job_id, params, progress)
+            else:
+                status, reason, ids = _expand_job(db, job_id, params, progress)
+        except JobCancelledError:
+            status, reason, ids = JobStatus.CANCELLED, "cancelled", None
+        except CmpError as exc:  # bad input discovered at run time: a clear failure
+            status, reason, ids = JobStatus.FAILED, str(exc), None
+        except Exception as exc:  # never leave a job "running" behind
+            log.exception("job %s crashed", job_id)
+            status, reason, ids = JobStatus.FAILED, f"internal error: {exc!r}", None
+        with db.transaction() as session:
+            finish_job(session, job_id=job_id, status=status, reason=reason, result_cmp_ids=ids)
+        return status.value
+    finally:
+        if isinstance(database, str):
+            db.close()
+
+
+def _config(params: dict[str, Any], plan: ExecutionPlan, done: int = 0) -> LearningConfig:
+    """``e_c`` is the e_p threshold of eq. 14 [m]; by default 1 mm mean error per step.
+
+    ``done``: executions a resumed job already made; they count against max_iterations.
+    """
+    e_c = params.get("e_c")
+    mean = DEFAULT_MEAN_ERROR_M if e_c is None else float(e_c) / plan.n_steps
+    limit = int(params.get("max_iterations") or DEFAULT_MAX_ITERATIONS)
+    return LearningConfig(mean_error_m=mean, max_iterations=max(1, limit - done))
+
+
+def _gains_record(robot: Robot, engine: str) -> dict[str, Any]:
+    """The impedance preset and eq. 13 gains the TP was learned with (numbers only)."""
+    return {
+        **asdict(robot.gains["low"]),
+        **{f"learning_{k}": v for k, v in asdict(learning_gains(robot, engine)).items()},
+    }
+
+
+def _last_tp(db: Database, job_id: int, query_index: int) -> TorquePrimitive | None:
+    """The TP that the last persisted iteration of ``query_index`` left (resume)."""
+    with db.read() as session:
+        rows = [r for r in list_iterations(session, job_id=job_id) if r.query_index == query_index]
+    if not rows or rows[-1].tp_w is None or rows[-1].trajectory is None:
+        return None
+    last = rows[-1]
+    traj = last.trajectory or {}
+    return TorquePrimitive(
+        w=np.array(last.tp_w), tau_s=traj["tp_tau_s"], alpha_s=traj["tp_alpha_s"]
+    )
+
+
+def _recorder(
+    progress: Progress, query_index: int, plan: ExecutionPlan
+) -> Callable[[int, int, IterationLog], None]:
+    def on_iteration(_plan_index: int, _iteration: int, entry: IterationLog) -> None:
+        progress.record(query_index, plan, entry)
+
+    return on_iteration
+
+
+def _fixed_plan(plan: ExecutionPlan) -> Callable[[FloatArray, Dmp | None], ExecutionPlan]:
+    return lambda _c, _dmp: plan
+
+
+def _fit_tp(tp: TorquePrimitive, plan: ExecutionPlan) -> TorquePrimitive:
+    return TorquePrimitive(w=tp.w, tau_s=plan.tau_s, alpha_s=plan.alpha_s)
+
+
+def _learn_job(
+    db: Database, job_id: int, params: dict[str, Any], progress: Progress
+) -> tuple[JobStatus, str | None, list[int] | None]:
+    cmp_id = int(params["cmp_id"])
+    with db.read() as session:
+        record: CmpRecord = get_cmp(session, cmp_id=cmp_id)
+        cmp = cmp_value(record)
+        robot_name, space_name = record.robot, record.query_space
+    robot = load_robot(robot_name)
+    engine_kind = params.get("engine") or "batched"
+    plan = ExecutionPlan(cmp.dmp, robot.timestep_s, n_basis=cmp.tp.n_basis if cmp.tp else 30)
+    init = params.get("init", "zero")
+    tp0 = _last_tp(db, job_id, 0) if params.get("resume") else None
+    if tp0 is None:
+        if init == "current" and cmp.tp is not None:
+            tp0 = cmp.tp
+        elif init == "generalized":
+            space = space_for(space_name, cmp.c.size)
+            examples = learned_examples(db, robot=robot_name, space=space, exclude_id=cmp_id)
+            tp_gen = GprModel.fit(examples, space).predict(cmp.c).cmp.tp
+            assert tp_gen is not None  # learned examples always have a TP
+            tp0 = tp_gen
+        else:
+            tp0 = plan.zero_tp(robot.dof)
+    tp0 = _fit_tp(tp0, plan)
+    with make_engine(robot, engine_kind) as engine:
+        (result,) = learn(
+            engine,
+            [plan],
+            [tp0],
+            _config(params, plan, progress.iteration),
+            iter_callback=_recorder(progress, 0, plan),
+        )
+    if not result.converged:
+        return JobStatus.FAILED, result.stop_reason, None
+    provenance = {
+        "zero": Provenance.ZERO,
+        "generalized": Provenance.GENERALIZED
+        if result.iterations == 0
+        else Provenance.LEARNED_FROM_GENERALIZED,
+    }.get(init)
+    with db.transaction() as session:
+        current = get_cmp(session, cmp_id=cmp_id)  # its latest version (a PATCH may have run)
+        set_learned_state(
+            session,
+            cmp_id=cmp_id,
+            expected_version=current.version,
+            tp=result.tp,
+            gains=_gains_record(robot, engine_kind),
+            e_p=result.final.e_p,
+            mean_error_m=result.final.mean_error_m,
+            status=CmpStatus.LEARNED,
+            provenance=provenance,
+            source_job_id=job_id,
+        )
+    return JobStatus.SUCCEEDED, None, [cmp_id]
+
+
+def _expand_job(
+    db: Database, job_id: int, params: dict[str, Any], progress: Progress
+) -> tuple[JobStatus, str | None, list[int] | None]:
+    robot = load_robot(params["robot"])
+    queries = [np.asarray(q, dtype=float) for q in params["queries"]]
+    space = default_expand_space(queries[0].size)
+    engine_kind = params.get("engine") or "batched"
+    with db.read() as session:
+        done = len(get_job(session, job_id=job_id).result_cmp_ids)
+    for index in range(done, len(queries)):
+        c = queries[index]
+        dmp, payload = movement_for(robot, space, c)
+        plan = ExecutionPlan(dmp, robot.timestep_s)
+        examples = learned_examples(db, robot=robot.name, space=space)
+        resumed = _last_tp(db, job_id, index) if params.get("resume") else None
+        with make_engine(robot, engine_kind, payload_kg=payload) as engine:
+            if resumed is not None:  # continue this query's learning where it stopped
+                (result,) = learn(
+                    engine,
+                    [plan],
+                    [_fit_tp(resumed, plan)],
+                    _config(params, plan),
+                    iter_callback=_recorder(progress, index, plan),
+                )
+                n_examples, provenance = len(examples), Provenance.LEARNED_FROM_GENERALIZED
+                tp = result.tp if result.converged else None
+            else:
+                (step,) = expand(
+                    engine,
+                    space,
+                    [c],
+                    _fixed_plan(plan),
+                    database=examples,
+                    config=_config(params, plan),
+                    iter_callback=_recorder(progress, index, plan),
+                )
+                result, n_examples = step.result, step.n_examples
+                provenance = Provenance(step.provenance)
+                tp = step.cmp.tp if step.cmp is not None else None
+        if tp is None:
+            return JobStatus.FAILED, f"query {index}: {result.stop_reason}", None
+        with db.transaction() as session:
+            meta = {"query_space": space.to_dict(), "n_examples": n_examples, "payload_kg": payload}
+            new = create_cmp(
+                session,
+                robot=robot.name,
+                name=f"expand-{job_id}-{index}",
+                cmp=Cmp(dmp=dmp, tp=tp, c=c, metadata=meta),
+                query_space=space.name,
+                provenance=provenance,
+                status=CmpStatus.LEARNED,
+                gains=_gains_record(robot, engine_kind),
+                e_p=result.final.e_p,
+                mean_error_m=result.final.mean_error_m,
+                source_job_id=job_id,
+            )
+            add_result_cmp(session, job_id=job_id, cmp_id=new.id)
+    with db.read() as session:
+        ids = list(get_job(session, job_id=job_id).result_cmp_ids)
+    return JobStatus.SUCCEEDED, None, ids

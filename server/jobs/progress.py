@@ -1,0 +1,77 @@
+"""Persisting a running job's iterations and checking for cancellation between them."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from db.engine import Database
+from db.repository.jobs import add_iteration, count_iterations, is_cancel_requested
+from server.learning.learner import IterationLog
+from server.learning.sim.plan import ExecutionPlan
+
+
+class JobCancelledError(Exception):
+    """Raised between iterations when the job was cancelled or aborted."""
+
+
+@dataclass
+class Progress:
+    """The iteration callback of one job: one committed row per execution, then a cancel check.
+
+    ``iteration`` counts executions over the whole job (resumed jobs go on counting), so
+    the rows, the SSE events and the viewer share one order.
+    """
+
+    database: Database
+    job_id: int
+    should_abort: Callable[[], bool] = field(default=lambda: False)
+    iteration: int = 0
+
+    @classmethod
+    def resume(cls, database: Database, job_id: int, should_abort: Callable[[], bool]) -> Progress:
+        with database.read() as session:
+            done = count_iterations(session, job_id=job_id)
+        return cls(database, job_id, should_abort, iteration=done)
+
+    def record(self, query_index: int, plan: ExecutionPlan, log: IterationLog) -> None:
+        index = np.searchsorted(plan.times_s, log.times_s)
+        tp = log.tp_next if log.tp_next is not None else log.tp
+        trajectory = {
+            "times_s": log.times_s.tolist(),
+            "positions_m": log.path_m.tolist(),
+            "desired_m": plan.p_d_m[np.clip(index, 0, plan.n_steps - 1)].tolist(),
+            "qpos": log.qpos.tolist(),
+            "tp_executed_w": log.tp.w.tolist(),
+            "tp_tau_s": tp.tau_s,
+            "tp_alpha_s": tp.alpha_s,
+            "met": log.met,
+        }
+        metrics = {
+            "e_p": log.e_p,
+            "mean_error_m": log.mean_error_m,
+            "max_error_m": log.max_error_m,
+            "final_error_m": log.final_error_m,
+            "peak_torque_nm": float(np.max(log.peak_torque_nm)),
+        }
+        with self.database.transaction() as session:
+            add_iteration(
+                session,
+                job_id=self.job_id,
+                iteration=self.iteration,
+                query_index=query_index,
+                query_iteration=log.index,
+                metrics=metrics,
+                tp_w=tp.w.tolist(),
+                trajectory=trajectory,
+            )
+        self.iteration += 1
+        self.check()
+
+    def check(self) -> None:
+        with self.database.read() as session:
+            cancelled = is_cancel_requested(session, job_id=self.job_id)
+        if cancelled or self.should_abort():
+            raise JobCancelledError

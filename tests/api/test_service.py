@@ -1,0 +1,93 @@
+"""Robots, health, OpenAPI and the `cmpdb db upgrade` command."""
+
+from __future__ import annotations
+
+import numpy as np
+from alembic.script import ScriptDirectory
+from fastapi.testclient import TestClient
+from sqlalchemy import inspect
+from typer.testing import CliRunner
+
+from db.engine import Database
+from db.migrate import alembic_config
+from server.api.main import create_app
+from server.cli import app as cli
+from server.learning.errors import InvalidInputError, ModelUnavailableError
+from server.learning.robots import load_robot
+from server.settings import Settings
+
+
+def test_robot_description_matches_the_registry(api: TestClient) -> None:
+    listing = api.get("/api/v1/robots").json()
+    assert listing["count"] == len(listing["data"]) and "coman_arm" in {
+        robot["name"] for robot in listing["data"]
+    }
+    described = api.get("/api/v1/robots/coman_arm").json()
+    robot = load_robot("coman_arm")
+    assert described["dof"] == robot.dof == len(described["joint_names"])
+    error_m = np.abs(np.array(described["home_ee_position"]) - robot.home_ee_position_m()).max()
+    assert error_m < 1e-12  # the registry's own number, only through JSON
+    assert described["timestep"] == robot.timestep_s
+    assert described["default_gains"]["low"]["kp_n_per_m"] == robot.gains["low"].kp_n_per_m
+
+
+def test_health_reports_the_backend(api: TestClient, db_url: str) -> None:
+    body = api.get("/api/v1/health").json()
+    assert body["status"] == "ok" and "viewer_url" in body
+    assert body["database"] == ("sqlite" if db_url.startswith("sqlite") else "postgresql")
+
+
+class _BrokenRegistry:
+    """A registry whose one robot cannot load its model (menagerie missing)."""
+
+    def list_robots(self) -> list[str]:
+        return ["ghost"]
+
+    def load_robot(self, name: str):
+        if name != "ghost":
+            raise InvalidInputError("robot", f"unknown robot {name!r}")
+        raise ModelUnavailableError("ghost: model files not found")
+
+
+def test_unloadable_robot_is_503_and_left_out_of_the_list(tmp_path) -> None:
+    settings = Settings(database_url=f"sqlite:///{tmp_path / 'a.sqlite3'}", viewer_port=0)
+    with TestClient(create_app(settings, robot_registry=_BrokenRegistry())) as client:
+        assert client.get("/api/v1/robots").json() == {"data": [], "count": 0}
+        response = client.get("/api/v1/robots/ghost")
+        assert response.status_code == 503
+        assert response.headers["content-type"] == "application/problem+json"
+
+
+def test_openapi_documents_the_endpoints_with_examples(api: TestClient) -> None:
+    spec = api.get("/api/v1/openapi.json").json()
+    for path in (
+        "/api/v1/cmps",
+        "/api/v1/cmps/{cmp_id}",
+        "/api/v1/cmps/{cmp_id}/trajectory",
+        "/api/v1/cmps/{cmp_id}/export",
+        "/api/v1/cmps/import",
+        "/api/v1/robots",
+        "/api/v1/robots/{robot}",
+    ):
+        assert path in spec["paths"], path
+    schemas = spec["components"]["schemas"]
+    assert schemas["CmpCreate"]["examples"][0]["robot"] == "coman_arm"
+    assert "examples" in schemas["Problem"]
+    get_cmp = spec["paths"]["/api/v1/cmps/{cmp_id}"]["get"]["responses"]
+    assert "application/problem+json" in get_cmp["404"]["content"]
+    assert get_cmp["200"]["content"]["application/json"]["schema"]["$ref"].endswith("CmpPublic")
+
+
+def test_cli_db_upgrade_creates_the_schema(tmp_path) -> None:
+    url = f"sqlite:///{tmp_path / 'cli.sqlite3'}"
+    result = CliRunner().invoke(cli, ["db", "upgrade", "--database-url", url])
+    assert result.exit_code == 0, result.output
+    head = ScriptDirectory.from_config(alembic_config()).get_current_head()
+    assert f"revision {head}" in " ".join(result.output.split())
+    database = Database.connect(url)
+    try:
+        assert {"robots", "cmps", "jobs", "job_iterations"} <= set(
+            inspect(database.engine).get_table_names()
+        )
+    finally:
+        database.close()

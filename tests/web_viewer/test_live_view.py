@@ -1,0 +1,103 @@
+"""LiveView driven by a provider fed from a real learning run (no browser: see tests/e2e)."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from server.learning.robots import load_robot
+from server.settings import Settings
+from tests.utils import free_port, learn_into_provider
+from web_viewer import InMemoryProvider, LiveView, start_viewer
+from web_viewer.app import HOLD_S, Playback
+from web_viewer.robot_view import RobotView
+
+
+@pytest.fixture(scope="module")
+def learned():
+    provider = InMemoryProvider()
+    result = learn_into_provider(provider, "job-1", iterations=4)
+    return provider, result
+
+
+@pytest.fixture
+def view(learned):
+    provider, _ = learned
+    live = LiveView(provider, port=free_port())  # threads not started: poll_once by hand
+    yield live
+    live.server.stop()
+
+
+def test_poll_draws_the_newest_iteration_and_its_charts(view, learned):
+    _, result = learned
+    view.poll_once()
+    last = result.trace[-1]
+    assert view.controls.job.value == "job-1"
+    assert view.controls.iteration.value == last.index  # following live
+    assert "succeeded" in view.controls.status.content or "failed" in view.controls.status.content
+    x, e_p = view.error_plot.handle.data
+    assert np.array_equal(x, [log.index for log in result.trace])
+    assert np.allclose(e_p, [log.e_p for log in result.trace], rtol=1e-12)
+    assert view.torque_plot.handle is not None
+    assert len(view.torque_plot.handle.data) == 1 + 4  # t and coman_arm's 4 joints
+    assert view.paths is not None
+    assert view.paths.drawn == {"desired", "earlier", "learned"}  # newest is the learned one
+    assert view.playback is not None
+    assert np.array_equal(view.playback.qpos, last.qpos)
+    redraws = view.redraws
+    view.poll_once()
+    assert view.redraws == redraws  # nothing new: nothing redrawn
+
+
+def test_picking_an_iteration_stops_following_and_draws_it_blue(view, learned):
+    _, result = learned
+    view.poll_once()
+    view._pick_iteration(1)  # what the slider's callback does for a user's change
+    view.poll_once()
+    assert view.controls.follow.value is False
+    assert view.controls.iteration.value == 1
+    assert view.paths is not None and "current" in view.paths.drawn
+    assert view.playback is not None
+    assert np.array_equal(view.playback.qpos, result.trace[1].qpos)
+    view._set_follow(True)
+    view.poll_once()
+    assert view.controls.iteration.value == result.trace[-1].index
+
+
+def test_robot_view_poses_bodies_as_mujoco_kinematics():
+    robot = load_robot("coman_arm")
+    model = robot.model
+    rng = np.random.default_rng(7)
+    view = LiveView(InMemoryProvider(), port=free_port())
+    try:
+        robot_view = RobotView(view.server, model, name="check")
+        q = robot.home_qpos + rng.uniform(-0.5, 0.5, model.nq)
+        robot_view.show(q)
+        data = mujoco.MjData(model)
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        for body, position in robot_view.body_positions_m().items():
+            assert np.linalg.norm(position - data.xpos[body]) < 1e-9  # float64 round trip
+    finally:
+        view.server.stop()
+
+
+def test_playback_replays_at_real_time_and_loops():
+    times = np.linspace(0.0, 1.0, 201)  # 5 ms samples, as the learner's decimation
+    qpos = np.arange(201, dtype=float)[:, None]
+    playback = Playback(robot=None, times_s=times, qpos=qpos, started=100.0)  # type: ignore[arg-type]
+    assert playback.pose_at(100.0)[0] == 0.0
+    assert playback.pose_at(100.5012)[0] == 100.0  # t = 0.5 s -> sample 100
+    assert playback.pose_at(101.0 + HOLD_S / 2)[0] == 200.0  # holds the end pose
+    assert playback.pose_at(101.0 + HOLD_S + 0.25)[0] == 50.0  # looped: t = 0.25 s
+
+
+def test_start_viewer_is_off_with_port_zero_and_serves_otherwise():
+    assert start_viewer(Settings(viewer_port=0), InMemoryProvider()) is None
+    view = start_viewer(Settings(viewer_port=free_port()), InMemoryProvider())
+    assert view is not None
+    try:
+        assert view.url == f"http://localhost:{view.get_port()}"
+    finally:
+        view.stop()

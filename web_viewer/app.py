@@ -1,0 +1,298 @@
+"""LiveView: a viser server that polls a :class:`ViewerProvider` and draws what it finds.
+
+Two daemon threads: the poller (``poll_hz``) reads new frames and redraws paths and charts
+only when something changed; the animator (``pose_hz``) replays the selected iteration's
+decimated qpos at real time, looping. Neither runs learning code: this is an adapter.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import viser
+
+from server.learning.robots import Robot, load_robot
+from server.learning.validation import FloatArray
+from web_viewer.gui import Controls, job_line
+from web_viewer.paths import PathLayer
+from web_viewer.plots import ErrorPlot, TorquePlot
+from web_viewer.provider import IterationFrame, JobSummary, ViewerProvider
+from web_viewer.robot_view import RobotView
+
+log = logging.getLogger(__name__)
+#: Pause at the end of a replay before it loops [s].
+HOLD_S = 0.5
+#: The arm often lies along its own path (a reach along the forearm): ghost it.
+ROBOT_OPACITY = 0.55
+#: Camera elevation above the desired path's side [rad].
+CAMERA_ELEVATION_RAD = np.deg2rad(50.0)
+
+
+@dataclass
+class JobFrames:
+    """Frames of one job seen so far, by movement (plan index) then iteration."""
+
+    by_plan: dict[int, dict[int, IterationFrame]] = field(default_factory=dict)
+    last_iteration: int = -1
+
+    def merge(self, frames: list[IterationFrame]) -> bool:
+        added = False
+        for frame in frames:
+            plan = self.by_plan.setdefault(frame.plan_index, {})
+            added |= frame.iteration not in plan
+            plan[frame.iteration] = frame
+            self.last_iteration = max(self.last_iteration, frame.iteration)
+        return added
+
+    def plan(self, index: int) -> list[IterationFrame]:
+        return [f for _, f in sorted(self.by_plan.get(index, {}).items())]
+
+
+@dataclass(frozen=True)
+class Playback:
+    robot: RobotView
+    times_s: FloatArray  # from 0 at the execution's start
+    qpos: FloatArray
+    started: float  # time.monotonic() at t = 0
+
+    def pose_at(self, now: float) -> FloatArray:
+        elapsed = (now - self.started) % (float(self.times_s[-1]) + HOLD_S)
+        i = int(np.searchsorted(self.times_s, elapsed, side="right")) - 1
+        return self.qpos[min(max(i, 0), len(self.qpos) - 1)]
+
+
+class LiveView:
+    def __init__(
+        self,
+        provider: ViewerProvider,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        poll_hz: float = 5.0,
+        pose_hz: float = 40.0,
+        robot_loader: Callable[[str], Robot] = load_robot,
+    ) -> None:
+        self.provider = provider
+        self.poll_hz, self.pose_hz = poll_hz, pose_hz
+        self._robot_loader = robot_loader
+        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        self.server.scene.set_up_direction("+z")  # MuJoCo's world is z-up
+        self.host = host
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._job_id: str | None = None
+        self._plan = 0
+        self._iteration: int | None = None
+        self._follow = True
+        self._dirty = False
+        self._cache: dict[str, JobFrames] = {}
+        self._loaded: dict[str, Robot] = {}
+        self.robots: dict[str, RobotView] = {}
+        self.paths: PathLayer | None = None
+        self._paths_robot: str | None = None
+        self._aimed_job: str | None = None
+        self.playback: Playback | None = None
+        self.pose_updates = 0
+        self.redraws = 0
+        self.controls = Controls(
+            self.server,
+            on_job=self._pick_job,
+            on_plan=self._pick_plan,
+            on_iteration=self._pick_iteration,
+            on_follow=self._set_follow,
+            on_replay=self.replay,
+        )
+        self.error_plot = ErrorPlot(self.server)
+        self.torque_plot = TorquePlot(self.server)
+
+    # -- lifecycle ------------------------------------------------------------------------
+    def get_port(self) -> int:
+        return self.server.get_port()
+
+    @property
+    def url(self) -> str:
+        host = "localhost" if self.host in ("0.0.0.0", "127.0.0.1") else self.host
+        return f"http://{host}:{self.get_port()}"
+
+    def start(self) -> LiveView:
+        for target, name in ((self._poll_loop, "viewer-poll"), (self._animate_loop, "viewer-pose")):
+            thread = threading.Thread(target=target, name=name, daemon=True)
+            thread.start()
+            self._threads.append(thread)
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._wake.set()
+        for thread in self._threads:
+            thread.join(timeout=2.0)
+        self.server.stop()
+
+    def __enter__(self) -> LiveView:
+        return self.start()
+
+    def __exit__(self, *_: object) -> None:
+        self.stop()
+
+    # -- user input (viser's callback threads): set state, wake the poller ---------------
+    def _request(self, **changes: object) -> None:
+        with self._lock:
+            for name, value in changes.items():
+                setattr(self, f"_{name}", value)
+            self._dirty = True
+        self._wake.set()
+
+    def _pick_job(self, job_id: str) -> None:
+        self._request(job_id=job_id, plan=0, iteration=None)
+
+    def _pick_plan(self, plan: int) -> None:
+        self._request(plan=plan, iteration=None)
+
+    def _pick_iteration(self, iteration: int) -> None:
+        self._request(iteration=iteration, follow=False)
+        self.controls.show_follow(False)
+
+    def _set_follow(self, follow: bool) -> None:
+        self._request(follow=follow)
+
+    def replay(self) -> None:
+        playback = self.playback
+        if playback is not None:
+            self.playback = Playback(
+                playback.robot, playback.times_s, playback.qpos, time.monotonic()
+            )
+
+    # -- poller ---------------------------------------------------------------------------
+    def _poll_loop(self) -> None:
+        while not self._stop.is_set():
+            self._wake.wait(1.0 / self.poll_hz)
+            self._wake.clear()
+            try:
+                self.poll_once()
+            except Exception:  # a bad provider read must not kill the live view
+                log.exception("live view: poll failed")
+
+    def poll_once(self) -> None:
+        """Read the provider once and redraw if anything changed (the poller's body)."""
+        jobs = self.provider.jobs()
+        with self._lock:
+            if self._job_id is None and jobs:
+                self._job_id, self._dirty = jobs[-1].id, True  # newest job first
+            job_id = self._job_id
+        self.controls.show_jobs(jobs, job_id)
+        summary = next((job for job in jobs if job.id == job_id), None)
+        line = job_line(summary)
+        if self.controls.status.content != line:
+            self.controls.status.content = line
+        if summary is None:
+            return
+        cache = self._cache.setdefault(summary.id, JobFrames())
+        # One iteration back: another movement's frame of the last iteration may be late.
+        added = cache.merge(self.provider.frames(summary.id, after=cache.last_iteration - 1))
+        with self._lock:
+            redraw, self._dirty = added or self._dirty, False
+        if redraw:
+            self._redraw(summary, cache)
+
+    def _load(self, name: str) -> Robot:
+        if name not in self._loaded:
+            self._loaded[name] = self._robot_loader(name)
+        return self._loaded[name]
+
+    def _robot(self, name: str) -> RobotView:
+        if name not in self.robots:
+            robot = self._load(name)
+            self.robots[name] = RobotView(
+                self.server, robot.model, name=name, opacity=ROBOT_OPACITY
+            )
+        return self.robots[name]
+
+    def _aim_camera(self, robot: Robot, desired_m: FloatArray) -> None:
+        """Look at the desired path from its side, above, away from the robot's base (so the
+        arm does not hide it), for new and for connected clients."""
+        path_world = robot.base_to_world(desired_m)
+        look_at = path_world.mean(axis=0)
+        side = np.cross(path_world[-1] - path_world[0], [0.0, 0.0, 1.0])
+        if np.linalg.norm(side) < 1e-6:  # a vertical or closed path: any horizontal side
+            side = np.array([0.0, -1.0, 0.0])
+        side /= np.linalg.norm(side)
+        if np.dot(side, look_at - robot.base_pose[0]) < 0.0:
+            side = -side
+        direction = np.cos(CAMERA_ELEVATION_RAD) * side
+        direction[2] += np.sin(CAMERA_ELEVATION_RAD)
+        span_m = float(np.ptp(path_world, axis=0).max())
+        position = look_at + max(0.3, 2.2 * span_m) * direction
+        self.server.initial_camera.look_at = look_at
+        self.server.initial_camera.position = position
+        for client in self.server.get_clients().values():
+            client.camera.look_at = look_at
+            client.camera.position = position
+
+    def _redraw(self, summary: JobSummary, cache: JobFrames) -> None:
+        robot_view = self._robot(summary.robot)
+        for name, view in self.robots.items():
+            if view.visible != (name == summary.robot):
+                view.visible = name == summary.robot
+        if self.paths is None or self._paths_robot != summary.robot:
+            self.paths = PathLayer(self.server, *self._load(summary.robot).base_pose)
+            self._paths_robot = summary.robot
+        with self._lock:
+            plans = sorted(cache.by_plan) or [0]
+            plan = self._plan if self._plan in cache.by_plan else plans[0]
+            frames = cache.plan(plan)
+            if not frames:
+                return
+            iterations = [f.iteration for f in frames]
+            wanted = self._iteration
+            if self._follow or wanted is None:
+                wanted = iterations[-1]
+            # the nearest iteration at or below the wanted one (the slider may overshoot)
+            frame = next((f for f in reversed(frames) if f.iteration <= wanted), frames[0])
+            self._plan, self._iteration = plan, frame.iteration
+        self.controls.show_selection(plans, plan, iterations)
+        self.controls.show_iteration(frame.iteration)
+        learned = next((f for f in frames if f.final), None)
+        self.paths.draw(
+            frame.desired_m,
+            # the learned execution selected is drawn once, black: blue would hide under it
+            current=None if frame is learned else frame.path_m,
+            earlier=[f.path_m for f in frames if f.iteration < frame.iteration],
+            learned=None if learned is None else learned.path_m,
+        )
+        if self._aimed_job != summary.id:  # once per job: never fight the user's camera
+            self._aim_camera(self._load(summary.robot), frame.desired_m)
+            self._aimed_job = summary.id
+        self.error_plot.update(frames)
+        self.torque_plot.update(frame)
+        if frame.qpos.shape[1] != robot_view.model.nq:  # a provider bug: say so once, draw on
+            log.error("live view: job %s sends qpos of %s joints", summary.id, frame.qpos.shape)
+            self.playback = None
+        else:
+            times = frame.times_s - frame.times_s[0]
+            self.playback = Playback(robot_view, times, frame.qpos, time.monotonic())
+        self.redraws += 1
+
+    # -- animator -------------------------------------------------------------------------
+    def _animate_loop(self) -> None:
+        period = 1.0 / self.pose_hz
+        deadline = time.monotonic()
+        while not self._stop.is_set():
+            playback = self.playback
+            if playback is not None:
+                try:
+                    playback.robot.show(playback.pose_at(time.monotonic()))
+                    self.pose_updates += 1
+                except Exception:
+                    log.exception("live view: pose update failed")
+            deadline += period
+            delay = deadline - time.monotonic()
+            if delay < -period:  # fell behind (GIL held elsewhere): do not burst to catch up
+                deadline, delay = time.monotonic(), 0.0
+            self._stop.wait(max(delay, 0.0))
