@@ -1,7 +1,7 @@
 """Simulator-speed figures of the learning engines (issue 3), all on one model in one process.
 
 raw_steps_per_s: a bare Python loop of mj_step on the coman_arm plant (impedance actuators
-included, constant controls) - the simulator's own rate as Python sees it.
+included) replaying the controls of a 1 s reach - the simulator's own rate as Python sees it.
 batched/online_steps_per_s: simulated steps per second of whole learning iterations
 (execution + regression update) of one 1 s reach. batched_2thread_speedup: 8 reaches learned
 side by side, 2 threads against 1.
@@ -45,10 +45,16 @@ def run() -> dict[str, float]:
     state0 = plant.home_state()
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
+    # The same motion as a learning iteration (zero TP, the impedance tracking p_d): how
+    # fast MuJoCo steps depends on the motion (friction-loss constraints), not only the model.
+    controls = np.zeros((n_steps, model.nu))
+    controls[:, robot.dof : robot.dof + 3] = plans[0].p_d_m
+    controls[:, robot.dof + 3 : robot.dof + 6] = plans[0].p_dot_d_m_s
+
     def raw() -> None:
         mujoco.mj_setState(model, data, state0, spec)
-        data.ctrl[robot.dof : robot.dof + 3] = plans[0].p_d_m[0]
-        for _ in range(n_steps):
+        for k in range(n_steps):
+            data.ctrl[:] = controls[k]
             mujoco.mj_step(model, data)
 
     raw_rate = _best_rate(n_steps, raw)

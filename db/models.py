@@ -76,6 +76,12 @@ class CmpRecord(Base):
         CheckConstraint("query_dim >= 1", name="query_dim"),
         Index("ix_cmps_robot_query_space", "robot", "query_space"),
         Index("ix_cmps_robot_status", "robot", "status"),
+        # Covers the generalize version-token query (db.repository.generalize.learned_spaces):
+        # it is answered from the index alone (migration 0003).
+        Index(
+            "ix_cmps_generalize_version",
+            *("robot", "status", "query_space", "query_dim", "version", "updated_at", "id"),
+        ),
         # Ids are never reused (SQLite would reuse the largest after a delete): exported ids,
         # job results and the API's (id, version) cache stay unambiguous.
         {"sqlite_autoincrement": True},

@@ -7,6 +7,7 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
+from server.cli_jobs import register as register_jobs
 from server.cli_learning import register as register_learning
 
 app = typer.Typer(help="cmpdb: learn, store and generalize Compliant Movement Primitives.")
@@ -72,6 +73,7 @@ def db_upgrade(
 
 
 register_learning(app)
+register_jobs(app)
 
 if __name__ == "__main__":
     app()

@@ -7,6 +7,7 @@ from typing import Annotated
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import StreamingResponse
+from sqlalchemy.orm import Session
 
 from db.models import JobRecord, JobStatus
 from db.repository import jobs as repo
@@ -30,6 +31,8 @@ from server.learning.errors import InvalidInputError
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
 MAX_PAGE = 200
+#: Key in a job's params of its procrastinate job id (team mode).
+PROCRASTINATE_ID = "procrastinate_id"
 
 
 def _public(record: JobRecord, e_p: list[float]) -> JobPublic:
@@ -80,8 +83,18 @@ def create_job(
                 )
     record = repo.create_job(session, type=body.type, params=params)
     session.commit()  # the runner reads it from another connection
-    request.app.state.runner.submit(record.id)
+    _submit(request, session, record)
     return JobAccepted(id=record.id, status="queued")
+
+
+def _submit(request: Request, session: Session, record: JobRecord) -> None:
+    """Hand the job to the runner; keep procrastinate's job id, which cancel aborts."""
+    handle = request.app.state.runner.submit(record.id)
+    if isinstance(handle, int):  # only the distributed runner returns a queue id
+        # A worker may hold the job already: this UPDATE writes params (and updated_at)
+        # only, never the status columns the worker owns.
+        record.params = {**record.params, PROCRASTINATE_ID: handle}
+        session.commit()
 
 
 @router.get("")
@@ -132,13 +145,19 @@ def read_iterations(
 
 
 @router.post("/{job_id}/cancel", status_code=202, responses=problem_responses(404, 409))
-def cancel_job(job_id: int, session: SessionDep) -> JobAccepted:
+def cancel_job(job_id: int, request: Request, session: SessionDep) -> JobAccepted:
     """Queued jobs are cancelled at once, running ones within one iteration."""
     try:
         record = repo.request_cancel(session, job_id=job_id)
     except repo.JobStateError as exc:
         raise HTTPException(409, str(exc)) from None
     session.commit()
+    runner = request.app.state.runner
+    queue_id = record.params.get(PROCRASTINATE_ID)
+    if queue_id is not None and hasattr(runner, "abort"):
+        # Team mode: procrastinate's abort as well (its worker's should_abort turns true,
+        # a still-queued task is dropped); the flag above already stops the job.
+        runner.abort(int(queue_id))
     return JobAccepted(id=record.id, status=record.status)  # type: ignore[arg-type]
 
 
@@ -150,7 +169,7 @@ def resume_job(job_id: int, request: Request, session: SessionDep) -> JobAccepte
     except repo.JobStateError as exc:
         raise HTTPException(409, str(exc)) from None
     session.commit()
-    request.app.state.runner.submit(job_id)
+    _submit(request, session, record)
     return JobAccepted(id=record.id, status="queued")
 
 

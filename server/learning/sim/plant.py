@@ -52,24 +52,20 @@ class ImpedancePlant:
                 rgba=[0.9, 0.6, 0.1, 1],
                 mass=self.payload_kg,
             )
-        for k, axis in enumerate(AXES):
-            actuator = spec.add_actuator(
-                name=f"cmpdb_kp_{axis}",
-                trntype=mujoco.mjtTrn.mjTRN_SITE,
-                target=self.robot.ee_site,
-                refsite=self.robot.base_site,
-                gear=np.eye(6)[k],
-            )
-            actuator.set_to_position(kp=self.gains.kp_n_per_m)
-        for k, axis in enumerate(AXES):
-            actuator = spec.add_actuator(
-                name=f"cmpdb_kd_{axis}",
-                trntype=mujoco.mjtTrn.mjTRN_SITE,
-                target=self.robot.ee_site,
-                refsite=self.robot.base_site,
-                gear=np.eye(6)[k],
-            )
-            actuator.set_to_velocity(kv=self.gains.kd_ns_per_m)
+        # Position actuators first (ctrl = p_d), then velocity actuators (ctrl = p_dot_d).
+        for kind in ("kp", "kd"):
+            for k, axis in enumerate(AXES):
+                actuator = spec.add_actuator(
+                    name=f"cmpdb_{kind}_{axis}",
+                    trntype=mujoco.mjtTrn.mjTRN_SITE,
+                    target=self.robot.ee_site,
+                    refsite=self.robot.base_site,
+                    gear=np.eye(6)[k],
+                )
+                if kind == "kp":
+                    actuator.set_to_position(kp=self.gains.kp_n_per_m)
+                else:
+                    actuator.set_to_velocity(kv=self.gains.kd_ns_per_m)
         site, ref = mujoco.mjtObj.mjOBJ_SITE, mujoco.mjtObj.mjOBJ_SITE
         spec.add_sensor(
             name="cmpdb_p",
