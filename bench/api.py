@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import os
 import random
-import socket
 import subprocess
 import sys
 import tempfile
@@ -23,6 +22,8 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+
+from bench.service import free_port, wait_until_up
 
 N_CMPS = 1_000
 N_LATENCY = 2_000
@@ -37,7 +38,7 @@ def run() -> dict[str, float]:
     with tempfile.TemporaryDirectory(prefix="cmpdb-bench-") as tmp:
         url = f"sqlite:///{Path(tmp) / 'bench.sqlite3'}"
         ids = _seed(url)
-        port = _free_port()
+        port = free_port()
         command = [sys.executable, "-m", "server.cli", "serve", "--port", str(port)]
         server = subprocess.Popen(
             [*command, "--database-url", url, "--viewer-port", "0"],
@@ -47,7 +48,7 @@ def run() -> dict[str, float]:
         )
         try:
             base = f"http://127.0.0.1:{port}/api/v1"
-            _wait_until_up(base, server)
+            wait_until_up(base, server)
             rng = random.Random(4)
             get_paths = [f"/cmps/{rng.choice(ids)}" for _ in range(N_THROUGHPUT)]
             offsets = [rng.randrange(0, N_CMPS - PAGE) for _ in range(N_THROUGHPUT)]
@@ -101,26 +102,6 @@ def _seed(url: str) -> list[int]:
         return ids
     finally:
         database.close()
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-def _wait_until_up(base: str, server: subprocess.Popen[bytes], timeout_s: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if server.poll() is not None:
-            raise RuntimeError(f"cmpdb serve exited with {server.returncode}")
-        try:
-            if httpx.get(f"{base}/health", timeout=1.0).status_code == 200:
-                return
-        except httpx.TransportError:
-            pass
-        time.sleep(0.1)
-    raise RuntimeError("cmpdb serve did not come up")
 
 
 def _latencies(base: str, paths: list[str]) -> list[float]:

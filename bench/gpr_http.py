@@ -14,7 +14,6 @@ in a subprocess on a free 127.0.0.1 port; one keep-alive httpx client measures
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -25,6 +24,7 @@ import httpx
 import numpy as np
 
 from bench.gpr import HI, LO, synthetic_cmp
+from bench.service import free_port, wait_until_up
 
 N_CMPS = 1_000
 N_QUERIES = 1_000
@@ -39,7 +39,7 @@ def run() -> dict[str, float]:
     with tempfile.TemporaryDirectory(prefix="cmpdb-bench-gpr-") as tmp:
         url = f"sqlite:///{Path(tmp) / 'bench.sqlite3'}"
         _seed(url, LO + rng.uniform(size=(N_CMPS, 4)) * (HI - LO))
-        port = _free_port()
+        port = free_port()
         command = [sys.executable, "-m", "server.cli", "serve", "--port", str(port)]
         server = subprocess.Popen(
             [*command, "--database-url", url, "--viewer-port", "0"],
@@ -49,7 +49,7 @@ def run() -> dict[str, float]:
         )
         try:
             base = f"http://127.0.0.1:{port}/api/v1"
-            _wait_until_up(base, server)
+            wait_until_up(base, server)
             queries = (LO + rng.uniform(size=(N_QUERIES + N_PERSIST + 2, 4)) * (HI - LO)).tolist()
             figures: dict[str, float] = {}
             with httpx.Client(base_url=base, timeout=120.0) as client:
@@ -115,23 +115,3 @@ def _seed(url: str, queries: np.ndarray, *, create_robot: bool = True) -> None:
                 )
     finally:
         database.close()
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-def _wait_until_up(base: str, server: subprocess.Popen[bytes], timeout_s: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if server.poll() is not None:
-            raise RuntimeError(f"cmpdb serve exited with {server.returncode}")
-        try:
-            if httpx.get(f"{base}/health", timeout=1.0).status_code == 200:
-                return
-        except httpx.TransportError:
-            pass
-        time.sleep(0.1)
-    raise RuntimeError("cmpdb serve did not come up")

@@ -17,7 +17,6 @@ the view off (``--viewer-port 0``).
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -29,6 +28,8 @@ from typing import Any
 
 import httpx
 import numpy as np
+
+from bench.service import free_port, wait_until_up
 
 N_REQUESTS = 2_000
 N_WARMUP = 50
@@ -51,7 +52,7 @@ def run() -> dict[str, float]:
 def _measure(*, viewer: bool) -> dict[str, float]:
     with tempfile.TemporaryDirectory(prefix="cmpdb-bench-jobs-") as tmp:
         url = f"sqlite:///{Path(tmp) / 'jobs.sqlite3'}"
-        port, viewer_port = _free_port(), _free_port() if viewer else 0
+        port, viewer_port = free_port(), free_port() if viewer else 0
         command = [sys.executable, "-m", "server.cli", "serve", "--port", str(port)]
         env = {**os.environ, "CMPDB_JOB_RUNNER": "embedded", "CMPDB_JOB_WORKERS": "1"}
         server = subprocess.Popen(
@@ -62,7 +63,7 @@ def _measure(*, viewer: bool) -> dict[str, float]:
         )
         try:
             base = f"http://127.0.0.1:{port}/api/v1"
-            _wait_until_up(base, server)
+            wait_until_up(base, server)
             with httpx.Client(base_url=base, timeout=10.0) as client:
                 cmp_id = _create_cmp(client)
                 idle = [latency for _sent, latency in _health_samples(client, N_REQUESTS)]
@@ -173,23 +174,3 @@ def _create_cmp(client: httpx.Client) -> int:
     response = client.post("/cmps", json=body)
     response.raise_for_status()
     return int(response.json()["id"])
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-def _wait_until_up(base: str, server: subprocess.Popen[bytes], timeout_s: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if server.poll() is not None:
-            raise RuntimeError(f"cmpdb serve exited with {server.returncode}")
-        try:
-            if httpx.get(f"{base}/health", timeout=1.0).status_code == 200:
-                return
-        except httpx.TransportError:
-            pass
-        time.sleep(0.1)
-    raise RuntimeError("cmpdb serve did not come up")

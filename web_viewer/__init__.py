@@ -6,7 +6,6 @@ it owns no learning logic and no storage.
 
 from web_viewer.app import LiveView
 from web_viewer.provider import InMemoryProvider, IterationFrame, JobSummary, ViewerProvider
-from web_viewer.service import start_viewer
 
 __all__ = [
     "InMemoryProvider",
@@ -14,5 +13,4 @@ __all__ = [
     "JobSummary",
     "LiveView",
     "ViewerProvider",
-    "start_viewer",
 ]

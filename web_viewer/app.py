@@ -3,6 +3,9 @@
 Two daemon threads: the poller (``poll_hz``) reads new frames and redraws paths and charts
 only when something changed; the animator (``pose_hz``) replays the selected iteration's
 decimated qpos at real time, looping. Neither runs learning code: this is an adapter.
+
+Which job it shows: until a user picks one (or stops following live), the newest running
+job, else the one shown, else the newest; ticking "Follow live" again lets it follow again.
 """
 
 from __future__ import annotations
@@ -10,7 +13,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,6 +21,7 @@ import viser
 
 from server.learning.robots import Robot, load_robot
 from server.learning.validation import FloatArray
+from web_viewer.camera import aim_camera
 from web_viewer.gui import Controls, job_line
 from web_viewer.paths import PathLayer
 from web_viewer.plots import ErrorPlot, TorquePlot
@@ -29,8 +33,17 @@ log = logging.getLogger(__name__)
 HOLD_S = 0.5
 #: The arm often lies along its own path (a reach along the forearm): ghost it.
 ROBOT_OPACITY = 0.55
-#: Camera elevation above the desired path's side [rad].
-CAMERA_ELEVATION_RAD = np.deg2rad(50.0)
+
+
+def followed_job(jobs: Sequence[JobSummary], current: str | None) -> str | None:
+    """The job a view that follows live shows: the newest running one, else ``current``
+    while it is listed, else the newest (``jobs`` oldest first)."""
+    running = [job.id for job in jobs if job.status == "running"]
+    if running:
+        return running[-1]
+    if any(job.id == current for job in jobs):
+        return current
+    return jobs[-1].id if jobs else None
 
 
 @dataclass
@@ -88,6 +101,7 @@ class LiveView:
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._job_id: str | None = None
+        self._job_pinned = False  # a user chose the job: stop following the newest
         self._plan = 0
         self._iteration: int | None = None
         self._follow = True
@@ -150,17 +164,17 @@ class LiveView:
         self._wake.set()
 
     def _pick_job(self, job_id: str) -> None:
-        self._request(job_id=job_id, plan=0, iteration=None)
+        self._request(job_id=job_id, job_pinned=True, plan=0, iteration=None)
 
     def _pick_plan(self, plan: int) -> None:
         self._request(plan=plan, iteration=None)
 
     def _pick_iteration(self, iteration: int) -> None:
-        self._request(iteration=iteration, follow=False)
+        self._request(iteration=iteration, follow=False, job_pinned=True)
         self.controls.show_follow(False)
 
     def _set_follow(self, follow: bool) -> None:
-        self._request(follow=follow)
+        self._request(follow=follow, job_pinned=not follow)
 
     def replay(self) -> None:
         playback = self.playback
@@ -183,8 +197,10 @@ class LiveView:
         """Read the provider once and redraw if anything changed (the poller's body)."""
         jobs = self.provider.jobs()
         with self._lock:
-            if self._job_id is None and jobs:
-                self._job_id, self._dirty = jobs[-1].id, True  # newest job first
+            followed = self._job_id if self._job_pinned else followed_job(jobs, self._job_id)
+            if followed != self._job_id:
+                self._job_id, self._plan, self._iteration = followed, 0, None
+                self._dirty = True
             job_id = self._job_id
         self.controls.show_jobs(jobs, job_id)
         summary = next((job for job in jobs if job.id == job_id), None)
@@ -213,27 +229,6 @@ class LiveView:
                 self.server, robot.model, name=name, opacity=ROBOT_OPACITY
             )
         return self.robots[name]
-
-    def _aim_camera(self, robot: Robot, desired_m: FloatArray) -> None:
-        """Look at the desired path from its side, above, away from the robot's base (so the
-        arm does not hide it), for new and for connected clients."""
-        path_world = robot.base_to_world(desired_m)
-        look_at = path_world.mean(axis=0)
-        side = np.cross(path_world[-1] - path_world[0], [0.0, 0.0, 1.0])
-        if np.linalg.norm(side) < 1e-6:  # a vertical or closed path: any horizontal side
-            side = np.array([0.0, -1.0, 0.0])
-        side /= np.linalg.norm(side)
-        if np.dot(side, look_at - robot.base_pose[0]) < 0.0:
-            side = -side
-        direction = np.cos(CAMERA_ELEVATION_RAD) * side
-        direction[2] += np.sin(CAMERA_ELEVATION_RAD)
-        span_m = float(np.ptp(path_world, axis=0).max())
-        position = look_at + max(0.3, 2.2 * span_m) * direction
-        self.server.initial_camera.look_at = look_at
-        self.server.initial_camera.position = position
-        for client in self.server.get_clients().values():
-            client.camera.look_at = look_at
-            client.camera.position = position
 
     def _redraw(self, summary: JobSummary, cache: JobFrames) -> None:
         robot_view = self._robot(summary.robot)
@@ -267,7 +262,7 @@ class LiveView:
             learned=None if learned is None else learned.path_m,
         )
         if self._aimed_job != summary.id:  # once per job: never fight the user's camera
-            self._aim_camera(self._load(summary.robot), frame.desired_m)
+            aim_camera(self.server, self._load(summary.robot), frame.desired_m)
             self._aimed_job = summary.id
         self.error_plot.update(frames)
         self.torque_plot.update(frame)

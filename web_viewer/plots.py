@@ -26,35 +26,44 @@ def tp_curve(frame: IterationFrame, n: int = TP_SAMPLES) -> tuple[np.ndarray, np
 
 
 class ErrorPlot:
-    """e_p of eq. 14 for each iteration of the selected movement, log scale."""
+    """e_p of eq. 14 for each iteration of the selected movement, log scale.
+
+    Created at the first update, with data: a uPlot chart that a browser builds from empty
+    data keeps a NaN x scale through every later update (seen with viser 1.1.1)."""
 
     def __init__(self, server: viser.ViserServer) -> None:
-        self.handle = server.gui.add_uplot(
-            data=(np.zeros(0), np.zeros(0)),
+        self._server = server
+        self.handle: viser.GuiUplotHandle | None = None
+
+    def update(self, frames: Sequence[IterationFrame]) -> None:
+        iterations = np.array([f.iteration for f in frames], dtype=np.float64)
+        # a log axis cannot show 0; e_p is a sum of norms so only a perfect run reaches it
+        e_p = np.maximum(np.array([f.e_p for f in frames], dtype=np.float64), 1e-12)
+        if self.handle is not None:
+            self.handle.data = (iterations, e_p)
+            return
+        self.handle = self._server.gui.add_uplot(
+            data=(iterations, e_p),
             series=({"label": "iteration"}, {"label": "e_p [m]", "stroke": "#d62728", "width": 2}),
             title="e_p per iteration (Fig. 5)",
             scales={**_X_SCALE, "y": {"distr": 3, "log": 10}},
             aspect=1.6,
         )
 
-    def update(self, frames: Sequence[IterationFrame]) -> None:
-        iterations = np.array([f.iteration for f in frames], dtype=np.float64)
-        # a log axis cannot show 0; e_p is a sum of norms so only a perfect run reaches it
-        e_p = np.maximum(np.array([f.e_p for f in frames], dtype=np.float64), 1e-12)
-        self.handle.data = (iterations, e_p)
-
 
 class TorquePlot:
-    """tau_f(t) of each joint for the selected iteration's TP; rebuilt when M changes."""
+    """tau_f(t) of each joint for the selected iteration's TP; rebuilt when M changes
+    (built with its data, as :class:`ErrorPlot`)."""
 
     def __init__(self, server: viser.ViserServer) -> None:
         self._server = server
         self._joints = -1
         self.handle: viser.GuiUplotHandle | None = None
 
-    def _build(self, joints: int) -> viser.GuiUplotHandle:
+    def _build(self, data: tuple[np.ndarray, ...]) -> viser.GuiUplotHandle:
         if self.handle is not None:
             self.handle.remove()
+        joints = len(data) - 1
         series: list[uplot.Series] = [{"label": "t [s]"}]
         series += [
             {"label": f"joint {j + 1} [N m]", "stroke": _JOINT_COLORS[j % 7], "width": 1.5}
@@ -62,7 +71,7 @@ class TorquePlot:
         ]
         self._joints = joints
         return self._server.gui.add_uplot(
-            data=tuple(np.zeros(0) for _ in range(joints + 1)),
+            data=data,
             series=tuple(series),
             title="TP tau_f(t) per joint (Fig. 3)",
             scales=_X_SCALE,
@@ -71,6 +80,8 @@ class TorquePlot:
 
     def update(self, frame: IterationFrame) -> None:
         times_s, tau_nm = tp_curve(frame)
+        data = (times_s, *tau_nm.T)
         if self.handle is None or tau_nm.shape[1] != self._joints:
-            self.handle = self._build(tau_nm.shape[1])
-        self.handle.data = (times_s, *tau_nm.T)
+            self.handle = self._build(data)
+        else:
+            self.handle.data = data

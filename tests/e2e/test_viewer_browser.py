@@ -1,20 +1,32 @@
-"""A real browser (Debian chromium, software WebGL) opens the live view of a real learning job.
+"""A real browser (Debian chromium, software WebGL) opens the live view of the real service.
 
-Skipped without /usr/bin/chromium unless CI=true (.ci/run installs it). The screenshot is
-written to tests/output/viewer.png for a human to look at.
+`cmpdb serve` runs in a subprocess on loopback ports with a throwaway SQLite file and the
+embedded job runner; the test posts a CMP and a learn job over HTTP, reads the viewer's URL
+from /api/v1/health and watches the job in the viewer. What the scene holds is read from the
+websocket frames the browser itself receives (viser's wire format); what it shows, from
+screenshots (tests/output/viewer*.png, for a human to look at).
+
+Skipped without /usr/bin/chromium unless CI=true (.ci/run installs it).
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
+import subprocess
+import sys
 import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
+from urllib.parse import urlparse
 
+import httpx
 import numpy as np
 import pytest
 
-from tests.utils import free_port, learn_into_provider
-from web_viewer import InMemoryProvider, LiveView
+from tests.utils import cmp_create_body, demonstration_body, free_port
 from web_viewer.paths import BLACK, BLUE, RED
 
 CHROMIUM = Path("/usr/bin/chromium")
@@ -22,6 +34,10 @@ SCREENSHOT = Path(__file__).resolve().parents[1] / "output" / "viewer.png"
 SCREENSHOT_PICKED = SCREENSHOT.with_name("viewer_iteration0.png")
 # swiftshader gives WebGL without a GPU; the others keep a sandboxless headless run quiet.
 CHROMIUM_ARGS = ["--no-sandbox", "--enable-unsafe-swiftshader", "--disable-background-networking"]
+#: Sideways: coman_arm's forearm lies along +x, so a +x reach would hide inside it.
+REACH_M = (0.0, 0.14, 0.0)
+REACH_S = 0.75
+COMAN_ARM_GEOMS = 8  # visual geoms of coman_arm's MJCF
 
 if not CHROMIUM.exists():
     if os.environ.get("CI") == "true":
@@ -29,18 +45,137 @@ if not CHROMIUM.exists():
     pytest.skip(f"{CHROMIUM} not installed (apt-get install -y chromium)", allow_module_level=True)
 
 
-def wait_for(condition, timeout_s: float, what: str) -> None:
+@dataclass
+class Service:
+    api: httpx.Client
+    log_path: Path
+
+    def log(self) -> str:
+        return self.log_path.read_text(errors="replace")
+
+
+@pytest.fixture
+def service(tmp_path) -> Iterator[Service]:
+    """`cmpdb serve` on 127.0.0.1 with free ports; its whole process group is killed after."""
+    api_port, viewer_port = free_port(), free_port()
+    cmpdb = Path(sys.executable).with_name("cmpdb")
+    command = [str(cmpdb)] if cmpdb.exists() else [sys.executable, "-m", "server.cli"]
+    command += ["serve", "--host", "127.0.0.1", "--port", str(api_port)]
+    command += ["--database-url", f"sqlite:///{tmp_path / 'e2e.sqlite3'}"]
+    command += ["--viewer-port", str(viewer_port)]
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CMPDB_")}
+    env.update(CMPDB_JOB_RUNNER="embedded", CMPDB_JOB_WORKERS="1", PYTHONUNBUFFERED="1")
+    log_path = tmp_path / "serve.log"
+    with log_path.open("wb") as log_file:
+        # own session: the finalizer can end the server and its job workers together
+        process = subprocess.Popen(
+            command, cwd=tmp_path, env=env, stdout=log_file, stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )  # fmt: skip
+    api = httpx.Client(base_url=f"http://127.0.0.1:{api_port}", timeout=10.0)
+    try:
+        deadline = time.monotonic() + 30.0
+        while True:
+            if process.poll() is not None:
+                raise AssertionError(f"serve exited {process.returncode}:\n{log_path.read_text()}")
+            try:
+                if api.get("/api/v1/health").status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            if time.monotonic() > deadline:
+                raise AssertionError(f"no health after 30 s:\n{log_path.read_text()}")
+            time.sleep(0.1)
+        yield Service(api, log_path)
+    finally:
+        api.close()
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)  # uvicorn's graceful stop: closes the runner
+            try:
+                process.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                os.killpg(process.pid, signal.SIGKILL)
+                process.wait(timeout=5.0)
+        with contextlib.suppress(ProcessLookupError):  # job workers left behind by a crash
+            os.killpg(process.pid, signal.SIGKILL)
+
+
+@dataclass
+class SceneLog:
+    """Scene node names -> the type of the message that created them, from viser's binary
+    websocket frames as received.
+
+    A frame: [8 B msgpack size][8 B compressed size][zstd(msgpack)][raw buffers]; the msgpack
+    holds {"messages": [{"type": ..., "name": "/scene/path", ...}, ...]}."""
+
+    nodes: dict[str, str] = field(default_factory=dict)
+    frames: int = 0
+
+    def receive(self, payload: str | bytes) -> None:
+        import msgspec
+        import zstandard
+
+        if isinstance(payload, str):
+            return
+        size, compressed = (int.from_bytes(payload[i : i + 8], "little") for i in (0, 8))
+        inner = zstandard.ZstdDecompressor().decompress(
+            payload[16 : 16 + compressed], max_output_size=size
+        )
+        self.frames += 1
+        for message in msgspec.msgpack.decode(inner)["messages"]:
+            name = message.get("name")
+            if not (isinstance(name, str) and name.startswith("/")):
+                continue
+            if message["type"] == "RemoveSceneNodeMessage":
+                self.nodes.pop(name, None)
+            elif not message["type"].startswith("Set"):  # Set*: pose/visibility updates
+                self.nodes[name] = message["type"]
+
+    def under(self, prefix: str, kind: str = "") -> list[str]:
+        return [n for n, t in self.nodes.items() if n.startswith(prefix) and kind in t]
+
+
+def wait_until(page, condition, timeout_s: float, what: str) -> None:
+    """Poll through Playwright (its events, e.g. websocket frames, arrive while it waits)."""
     deadline = time.monotonic() + timeout_s
     while not condition():
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.05)
+        page.wait_for_timeout(100)
 
 
-def scene_box(page) -> dict[str, float]:
-    """Bounding box of the largest canvas: the 3D view (the charts are small canvases)."""
-    boxes = [c.bounding_box() for c in page.locator("canvas").all()]
-    return max((b for b in boxes if b is not None), key=lambda b: b["width"] * b["height"])
+def wait_for_job(api: httpx.Client, job_id: int, timeout_s: float = 40.0) -> dict:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        job = api.get(f"/api/v1/jobs/{job_id}").json()
+        if job["status"] not in ("queued", "running"):
+            return job
+        time.sleep(0.1)
+    raise AssertionError(f"job {job_id} still {job['status']} after {timeout_s} s")
+
+
+#: The GUI's status line names the job (bold id) as succeeded, both charts are up, and the
+#: 3D canvas has faded in: viser holds it at opacity 0.05 until its environment map loads,
+#: then fades it to 1 over 5 rendered frames (slow with software WebGL on a busy machine).
+GUI_SHOWS_JOB = """(jobId) => {
+    const text = document.body.innerText;
+    const faded = [...document.querySelectorAll("canvas")].every(
+        (c) => getComputedStyle(c).opacity === "1");
+    return text.includes(jobId) && text.includes("succeeded") && faded
+        && document.querySelectorAll(".uplot").length >= 2;
+}"""
+#: Closes viser's "software WebGL" notice (over the scene, with black text); returns the
+#: uPlot charts (viser's E2E testpoints: series labels, x scale, points) and the box of the
+#: largest canvas, the 3D view (the charts are small canvases).
+CHARTS_AND_SCENE_BOX = """() => {
+    document.querySelectorAll(".mantine-Notification-closeButton").forEach((b) => b.click());
+    const charts = Object.values(window.__viserTestpoints?.uplots ?? {}).map(({chart}) => ({
+        labels: chart.series.map((s) => s.label), xMin: chart.scales.x.min,
+        xMax: chart.scales.x.max, points: chart.data[0].length}));
+    const boxes = [...document.querySelectorAll("canvas")].map((c) => c.getBoundingClientRect());
+    const box = boxes.reduce((a, b) => (a.width * a.height >= b.width * b.height ? a : b));
+    return [charts, {x: box.x, y: box.y, width: box.width, height: box.height}];
+}"""
 
 
 def scene_pixels(screenshot: Path, box: dict[str, float]) -> np.ndarray:
@@ -57,61 +192,105 @@ def color_mask(rgb: np.ndarray, color: tuple[int, int, int], tolerance: int) -> 
     return np.all(np.abs(rgb.astype(int) - np.array(color)) <= tolerance, axis=-1)
 
 
-def test_browser_shows_robot_and_paths_of_a_learning_job():
+def shows_paths(rgb: np.ndarray, *, blue: bool) -> bool:
+    """Not blank, desired path dots (red), the learned path (black, 8 px), iteration 0 (blue,
+    4 px, partly under the others) when ``blue``."""
+    return bool(
+        rgb.std() > 10.0  # a blank/one-colour canvas has std ~0
+        and color_mask(rgb, RED, 60).sum() > 30
+        and color_mask(rgb, BLACK, 40).sum() > 100
+        and (not blue or color_mask(rgb, BLUE, 60).sum() > 50)
+    )
+
+
+def screenshot_scene(page, path: Path, box, *, blue: bool, timeout_s: float = 8.0) -> np.ndarray:
+    """Screenshot until the 3D view shows the paths (with software WebGL on a busy machine a
+    frame may take a second): the last scene pixels, checked or not."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        page.screenshot(path=str(path))
+        rgb = scene_pixels(path, box)
+        if shows_paths(rgb, blue=blue) or time.monotonic() > deadline:
+            return rgb
+        page.wait_for_timeout(300)
+
+
+def test_browser_shows_a_job_of_the_running_service(service: Service):
     from playwright.sync_api import sync_playwright
 
-    provider = InMemoryProvider()
-    with LiveView(provider, port=free_port()) as view:
-        result = learn_into_provider(provider, "job-e2e", iterations=6)
-        assert len(result.trace) >= 2  # at least one earlier (grey) path beside the current one
-        wait_for(lambda: view.redraws >= 1 and view.playback is not None, 10.0, "a first draw")
-        wait_for(
-            lambda: view.controls.iteration.value == result.trace[-1].index, 5.0, "follow live"
+    started = time.monotonic()
+    api = service.api
+    demo = demonstration_body(duration_s=REACH_S, offset_m=REACH_M)
+    created = api.post("/api/v1/cmps", json=cmp_create_body(query=REACH_M[:2], demonstration=demo))
+    assert created.status_code == 201, created.text
+    job = api.post("/api/v1/jobs", json={"type": "learn", "cmp_id": created.json()["id"]})
+    assert job.status_code == 202, job.text
+    job_id = job.json()["id"]
+
+    viewer_url = api.get("/api/v1/health").json()["viewer_url"]
+    assert urlparse(viewer_url).hostname in ("localhost", "127.0.0.1")  # loopback only
+    assert viewer_url in api.get("/").text  # the root page links the live view
+    assert "/" not in api.get("/api/v1/openapi.json").json()["paths"]  # a page, not the API
+    assert f"live view: {viewer_url}" in service.log()  # and `cmpdb serve` printed it
+
+    scene = SceneLog()
+    with sync_playwright() as playwright:
+        browser = playwright.chromium.launch(
+            executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True
         )
-        # Scene side: the robot's geoms and the Fig. 2 paths exist as viser nodes.
-        assert len(view.robots["coman_arm"].geom_handles) == 8  # coman_arm's 8 visual geoms
-        assert view.paths is not None
-        assert view.paths.drawn == {"desired", "earlier", "learned"}  # current is the learned
-
-        with sync_playwright() as playwright:
-            browser = playwright.chromium.launch(
-                executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True
+        try:
+            page = browser.new_page(viewport={"width": 1024, "height": 640})
+            page.on("websocket", lambda ws: ws.on("framereceived", scene.receive))
+            page.goto(viewer_url)
+            # Nobody picked a job: the view follows the newest running one by itself.
+            wait_until(
+                page,
+                lambda: (
+                    len(scene.under("/robots/coman_arm/", "Mesh")) == COMAN_ARM_GEOMS
+                    and scene.under("/paths/", "LineSegments")
+                ),
+                30.0,
+                "the robot and an iteration path in the scene",
             )
-            try:
-                page = browser.new_page(viewport={"width": 1024, "height": 640})
-                page.goto(view.url)
-                # viser registers a client after its first camera message: the page is live.
-                wait_for(lambda: len(view.server.get_clients()) >= 1, 20.0, "a websocket client")
-                page.wait_for_selector("canvas", timeout=20_000)
-                page.wait_for_selector(".uplot", timeout=20_000)
-                charts = page.locator(".uplot").count()
-                box = scene_box(page)
-                poses_before = view.pose_updates
-                page.wait_for_timeout(1000)  # let swiftshader draw a few frames of the replay
-                SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
-                page.screenshot(path=str(SCREENSHOT))
-                learned_rgb = scene_pixels(SCREENSHOT, box)
-                # As a user: type iteration 0 into the slider's box; the learned path stays
-                # black, iteration 0 (the one farthest from it, so not hidden under it) turns
-                # blue, following live switches off.
-                number = page.locator("input.mantine-NumberInput-input").first
-                number.fill("0", timeout=5_000)
-                number.press("Enter")
-                number.blur()
-                wait_for(lambda: view.controls.iteration.value == 0, 10.0, "iteration 0 picked")
-                wait_for(lambda: "current" in view.paths.drawn, 5.0, "iteration 0 drawn")
-                page.wait_for_timeout(1000)
-                page.screenshot(path=str(SCREENSHOT_PICKED))
-                picked_rgb = scene_pixels(SCREENSHOT_PICKED, box)
-            finally:
-                browser.close()
-        assert view.pose_updates > poses_before  # the replay kept moving the robot
-        assert view.controls.follow.value is False
+            finished = wait_for_job(api, job_id)
+            assert finished["status"] == "succeeded", finished  # a 0.75 s reach converges
+            # the converging execution is the learned one: drawn thick black
+            wait_until(page, lambda: "/paths/learned" in scene.nodes, 10.0, "the learned path")
+            assert "/paths/desired" in scene.nodes
+            learned_nodes = set(scene.under("/paths/"))
+            seen_s = time.monotonic() - started
+            # one round trip each: swiftshader starves the renderer, so every call is slow
+            page.wait_for_function(GUI_SHOWS_JOB, arg=str(job_id), polling=200, timeout=20_000)
+            charts, box = page.evaluate(CHARTS_AND_SCENE_BOX)
+            SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
+            learned_rgb = screenshot_scene(page, SCREENSHOT, box, blue=False)
+            # As a user: type iteration 0 into the slider's box; it turns blue (the learned
+            # path stays black) and following live switches off.
+            number = page.locator("input.mantine-NumberInput-input").first
+            number.fill("0", timeout=5_000)
+            number.press("Enter")
+            number.blur()
+            wait_until(page, lambda: "/paths/current" in scene.nodes, 10.0, "iteration 0 drawn")
+            picked_rgb = screenshot_scene(page, SCREENSHOT_PICKED, box, blue=True)
+            following = page.locator("input[type=checkbox]").first.is_checked()  # Follow live
+        finally:
+            browser.close()
+    elapsed_s = time.monotonic() - started
     print(f"viewer screenshots: {SCREENSHOT} {SCREENSHOT_PICKED}")
+    print(f"scene complete after {seen_s:.1f} s, browser part done after {elapsed_s:.1f} s")
 
-    assert charts >= 2  # e_p (Fig. 5) and the TP per joint (Fig. 3)
-    for scene in (learned_rgb, picked_rgb):
-        assert scene.std() > 10.0  # a blank/one-colour canvas has std ~0
-        assert color_mask(scene, RED, 60).sum() > 30  # desired path dots
-        assert color_mask(scene, BLACK, 40).sum() > 100  # learned path, 8 px wide
-    assert color_mask(picked_rgb, BLUE, 60).sum() > 50  # iteration 0, 4 px wide, partly hidden
+    assert following is False
+    assert finished["iterations_done"] >= 2  # an earlier (grey) path beside the learned one
+    assert {"/paths/desired", "/paths/earlier", "/paths/learned"} <= learned_nodes
+    assert "/paths/current" not in learned_nodes  # the learned execution is drawn once, black
+    by_label = {chart["labels"][1]: chart for chart in charts}
+    e_p_chart, tp_chart = by_label["e_p [m]"], by_label["joint 1 [N m]"]  # Fig. 5, Fig. 3
+    assert e_p_chart["points"] == finished["iterations_done"]  # one e_p per execution
+    assert (e_p_chart["xMin"], e_p_chart["xMax"]) == (0, finished["iterations_done"] - 1)
+    assert tp_chart["points"] > 10 and tp_chart["xMax"] > tp_chart["xMin"]  # a drawn curve
+    assert len(tp_chart["labels"]) == 1 + 4  # t and coman_arm's 4 joints
+    for rgb in (learned_rgb, picked_rgb):
+        assert rgb.std() > 10.0  # a blank/one-colour canvas has std ~0
+        assert color_mask(rgb, RED, 60).sum() > 30  # desired path dots
+        assert color_mask(rgb, BLACK, 40).sum() > 100  # learned path, 8 px wide
+    assert color_mask(picked_rgb, BLUE, 60).sum() > 50  # iteration 0, 4 px wide

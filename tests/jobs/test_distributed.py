@@ -127,8 +127,9 @@ def test_two_workers_run_every_job_exactly_once_and_cancel_aborts(
             _poll(shorts_done, WORKERS_TIMEOUT_S, "the short jobs")
             running = client.get(f"/api/v1/jobs/{blocker}").json()
             assert running["status"] == "running", running  # still busy: it never ends alone
-            at_cancel = running["iterations_done"]
             assert client.post(f"/api/v1/jobs/{blocker}/cancel").status_code == 202
+            # Counted once the flag is committed: at most the execution in flight follows.
+            at_cancel = client.get(f"/api/v1/jobs/{blocker}").json()["iterations_done"]
             cancelled = wait_for(client, blocker, finished, timeout_s=WORKERS_TIMEOUT_S)
             for worker in workers:
                 worker.wait(timeout=WORKERS_TIMEOUT_S)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import httpx
 import mujoco
 import numpy as np
 import pytest
@@ -9,7 +10,7 @@ import pytest
 from server.learning.robots import load_robot
 from server.settings import Settings
 from tests.utils import free_port, learn_into_provider
-from web_viewer import InMemoryProvider, LiveView, start_viewer
+from web_viewer import InMemoryProvider, LiveView
 from web_viewer.app import HOLD_S, Playback
 from web_viewer.robot_view import RobotView
 
@@ -93,11 +94,16 @@ def test_playback_replays_at_real_time_and_loops():
     assert playback.pose_at(101.0 + HOLD_S + 0.25)[0] == 50.0  # looped: t = 0.25 s
 
 
-def test_start_viewer_is_off_with_port_zero_and_serves_otherwise():
-    assert start_viewer(Settings(viewer_port=0), InMemoryProvider()) is None
-    view = start_viewer(Settings(viewer_port=free_port()), InMemoryProvider())
+def test_viewer_process_is_off_with_port_zero_and_serves_otherwise(tmp_path):
+    from server.jobs.viewer_process import start_viewer_process
+
+    url = f"sqlite:///{tmp_path / 'viewer.sqlite3'}"
+    assert start_viewer_process(Settings(database_url=url, viewer_port=0)) is None
+    port = free_port()
+    view = start_viewer_process(Settings(database_url=url, viewer_port=port))
     assert view is not None
     try:
-        assert view.url == f"http://localhost:{view.get_port()}"
+        assert view.url == f"http://localhost:{port}"
+        assert httpx.get(view.url, timeout=10.0).status_code == 200  # viser's page
     finally:
         view.stop()

@@ -1,0 +1,72 @@
+"""The live view in its own process, reading the jobs tables.
+
+viser's server threads (polling, 40 Hz pose updates, trajectory decoding) would share the
+API process's GIL and lengthen request latency while a job streams (measured: health p99
+25 ms with the view in-process, 16 ms without). In a child process they cost the API
+nothing; the child stops when the API's end of the pipe closes.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+from multiprocessing.connection import Connection
+
+from server.settings import Settings
+
+log = logging.getLogger(__name__)
+START_TIMEOUT_S = 60.0
+
+
+def _serve(database_url: str, host: str, port: int, conn: Connection) -> None:
+    from db.engine import Database
+    from server.jobs.viewer_source import DatabaseViewerProvider
+    from web_viewer.app import LiveView
+
+    database = Database.connect(database_url)
+    view = LiveView(DatabaseViewerProvider(database), host=host, port=port).start()
+    conn.send(view.url)
+    try:
+        while True:  # until the parent exits or closes the pipe
+            if conn.poll(1.0):
+                conn.recv()
+    except (EOFError, OSError):
+        pass
+    finally:
+        view.stop()
+        database.close()
+
+
+class ViewerProcess:
+    def __init__(self, settings: Settings) -> None:
+        context = multiprocessing.get_context("spawn")
+        self._conn, child = context.Pipe()
+        self._process = context.Process(
+            target=_serve,
+            args=(settings.database_url, settings.host, settings.viewer_port, child),
+            name="cmpdb-viewer",
+            daemon=True,
+        )
+        self._process.start()
+        child.close()
+        if not self._conn.poll(START_TIMEOUT_S):
+            self.stop()
+            raise RuntimeError("the live view did not start")
+        self.url: str = self._conn.recv()
+
+    def stop(self) -> None:
+        self._conn.close()
+        self._process.join(timeout=5.0)
+        if self._process.is_alive():
+            self._process.terminate()
+            self._process.join(timeout=5.0)
+
+
+def start_viewer_process(settings: Settings) -> ViewerProcess | None:
+    """The live view on ``settings.viewer_port`` (viser takes the next free port if it is
+    taken: read ``.url``), or None when the port is 0."""
+    if settings.viewer_port == 0:
+        return None
+    view = ViewerProcess(settings)
+    log.info("live view at %s", view.url)
+    return view

@@ -1,0 +1,118 @@
+"""The viewer's DB-backed provider (server/jobs/viewer_source.py) and which job it follows."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from db.engine import Database
+from db.migrate import upgrade
+from db.repository.jobs import add_iteration, create_job
+from server.jobs.viewer_source import DatabaseViewerProvider
+from tests.utils import free_port
+from web_viewer import InMemoryProvider, JobSummary, LiveView
+from web_viewer.app import followed_job
+
+N, NQ, N_BASIS = 6, 4, 10
+METRICS = {"max_error_m": 0.0, "final_error_m": 0.0, "peak_torque_nm": 0.0}
+
+
+def trajectory(seed: int, *, met: bool = False) -> dict:
+    """What server/jobs/progress.py persists per iteration (seeded values)."""
+    rng = np.random.default_rng(seed)
+    return {
+        "times_s": np.linspace(0.0, 0.5, N).tolist(),
+        "positions_m": rng.normal(size=(N, 3)).tolist(),
+        "desired_m": rng.normal(size=(N, 3)).tolist(),
+        "qpos": rng.normal(size=(N, NQ)).tolist(),
+        "tp_executed_w": np.full((NQ, N_BASIS), float(seed)).tolist(),
+        "tp_tau_s": 0.5,
+        "tp_alpha_s": 2.0,
+        "met": met,
+    }
+
+
+@pytest.fixture
+def database(tmp_path):
+    database = Database.connect(f"sqlite:///{tmp_path / 'viewer.sqlite3'}")
+    upgrade(database.engine)
+    yield database
+    database.close()
+
+
+def add(session, job_id: int, iteration: int, traj: dict | None, e_p: float = 1.0) -> None:
+    add_iteration(
+        session,
+        job_id=job_id,
+        iteration=iteration,
+        query_index=0,
+        query_iteration=iteration,
+        metrics={"e_p": e_p, "mean_error_m": e_p / N, **METRICS},
+        tp_w=np.full((NQ, N_BASIS), 100.0 + iteration).tolist(),  # the *next* TP
+        trajectory=traj,
+    )
+
+
+def test_frames_come_from_rows_in_order_and_bad_rows_are_skipped(database):
+    with database.transaction() as session:
+        first = create_job(session, type="learn", params={"cmp_id": 1, "robot": "coman_arm"})
+        second = create_job(session, type="learn", params={"cmp_id": 2, "robot": "coman_arm"})
+        add(session, first.id, 0, trajectory(0), e_p=3.0)
+        bad = trajectory(1)
+        bad["positions_m"] = bad["positions_m"][:-1]  # one sample short of times_s
+        add(session, first.id, 1, bad)
+        add(session, first.id, 2, None)  # no trajectory: nothing to draw
+        add(session, first.id, 3, trajectory(3, met=True), e_p=0.5)
+        first_id, second_id = first.id, second.id
+    provider = DatabaseViewerProvider(database)
+
+    jobs = provider.jobs()
+    assert [job.id for job in jobs] == [str(first_id), str(second_id)]  # oldest first
+    assert [job.iterations_done for job in jobs] == [4, 0]  # rows, drawable or not
+    assert jobs[0].robot == "coman_arm" and jobs[0].status == "queued"
+
+    frames = provider.frames(str(first_id))
+    assert [f.iteration for f in frames] == [0, 3]  # the short row and the empty one skipped
+    assert [f.final for f in frames] == [False, True]  # "met" marks the learned execution
+    assert frames[0].e_p == 3.0
+    # the TP the execution ran with, not the updated one the row's tp_w holds
+    assert np.all(frames[1].tp_w == 3.0)
+    assert frames[1].path_m.shape == (N, 3) and frames[1].qpos.shape == (N, NQ)
+    assert [f.iteration for f in provider.frames(str(first_id), after=0)] == [3]
+    assert provider.frames(str(second_id)) == []
+
+
+def summary(job_id: str, status: str) -> JobSummary:
+    return JobSummary(job_id, "coman_arm", status, 0)
+
+
+def test_followed_job_prefers_the_newest_running_one():
+    jobs = [summary("a", "succeeded"), summary("b", "running"), summary("c", "queued")]
+    assert followed_job(jobs, None) == "b"
+    assert followed_job([*jobs, summary("d", "running")], "b") == "d"
+    finished = [summary("a", "succeeded"), summary("b", "failed")]
+    assert followed_job(finished, "a") == "a"  # nothing running: stay on the one shown
+    assert followed_job(finished, "gone") == "b"  # the one shown is not listed: the newest
+    assert followed_job([], None) is None
+
+
+def test_view_follows_new_jobs_until_a_user_picks_one():
+    provider = InMemoryProvider()
+    view = LiveView(provider, port=free_port())  # threads not started: poll_once by hand
+    try:
+        provider.add(summary("a", "running"))
+        view.poll_once()
+        assert view.controls.job.value == "a"
+        provider.add(summary("a", "succeeded"))
+        provider.add(summary("b", "running"))
+        view.poll_once()
+        assert view.controls.job.value == "b"  # nobody chose: the newest running job
+        view._pick_job("a")  # what the dropdown's callback does for a user's change
+        provider.add(summary("c", "running"))
+        view.poll_once()
+        assert view.controls.job.value == "a"  # the user's choice stays
+        view._set_follow(True)  # the user ticks "Follow live" again
+        view.poll_once()
+        assert view.controls.job.value == "c"
+    finally:
+        view.server.stop()
