@@ -87,3 +87,22 @@ def test_iiwa14_learns_a_reach() -> None:
     assert result.converged, result.stop_reason
     assert result.final.mean_error_m < 1e-3  # 1 mm
     assert result.trace[0].mean_error_m >= 0.01  # the low preset misses by >= 1 cm first
+
+
+def test_feedback_error_signal_equals_the_jacobian_form(coman, two_plans) -> None:
+    """Proportional gains: eps read off the actuator sensors == J^T (alpha_t e + beta_t e_dot)."""
+    from server.learning.sim.batched import BatchedEngine
+    from server.learning.sim.signal import learning_signal
+
+    low = coman.gains["low"]
+    gains = LearningGains(0.8 * low.kp_n_per_m, 0.8 * low.kd_ns_per_m)
+    with make_engine(coman, "batched", learning=gains) as sim:
+        assert isinstance(sim, BatchedEngine) and sim._feedback_scale == pytest.approx(0.8)
+        record = sim.execute(two_plans[:1], [two_plans[0].zero_tp(coman.dof)])[0]
+        J = sim._jacobians(record.qpos)
+    plan = two_plans[0]
+    expected = learning_signal(
+        J, plan.p_d_m - record.p_m, plan.p_dot_d_m_s - record.p_dot_m_s, gains
+    )
+    # J is interpolated between samples 4 ms apart: agreement to 0.1 % of the signal's range.
+    assert np.abs(record.eps_nm - expected).max() < 1e-3 * np.abs(expected).max()

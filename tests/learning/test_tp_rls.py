@@ -177,3 +177,19 @@ def test_cmp_round_trip_is_exact_and_checks_shapes() -> None:
     with pytest.raises(InvalidInputError) as info:
         Cmp.from_dict({k: v for k, v in data.items() if k != "dmp"})
     assert info.value.field == "dmp"
+
+
+def test_vectorised_update_with_a_shared_covariance_path() -> None:
+    """From equal P (the learner's case) every joint shares one covariance path."""
+    rng = np.random.default_rng(2)
+    t = np.arange(0.0, 1.2, DT_S)
+    tp = TorquePrimitive.zeros(7, 30, tau_s=1.0)
+    psi = tp.basis.psi(tp.phase(t))
+    eps = rng.normal(size=(t.size, 7))
+    per_sample = RecursiveRegression(np.zeros((7, 30)), P0=0.03)
+    for k in range(t.size):
+        per_sample.update(psi[k], eps[k])
+    shared = RecursiveRegression(np.zeros((7, 30)), P0=0.03)
+    shared.update_iteration(IterationSchedule(psi), eps)
+    np.testing.assert_allclose(shared.w, per_sample.w, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(shared.P, per_sample.P, rtol=1e-12, atol=0)

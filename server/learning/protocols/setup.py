@@ -17,11 +17,13 @@ from server.learning.sim.plant import ImpedancePlant
 from server.learning.sim.signal import LearningGains
 from server.learning.validation import FloatArray
 
-#: eq. 13 gains per robot, tuned on the reach protocol (see the closing notes of issue 3).
-#: The batched engine adds a 50 ms lead (sim/signal.py); the online engine runs eq. 13 as is.
+#: eq. 13 gains per robot, tuned on the reach protocol: 0.8 times the low preset's K_p and
+#: K_d, so the batched engine reads eps off the actuator-torque sensors (feedback-error
+#: learning, sim/batched.py). The batched engine adds a 50 ms lead (sim/signal.py); the
+#: online engine runs eq. 13 as is.
 LEARNING_GAINS: dict[str, LearningGains] = {
-    "coman_arm": LearningGains(alpha_t=400.0, beta_t=35.0, lead_s=0.05),
-    "iiwa14": LearningGains(alpha_t=2400.0, beta_t=262.5, lead_s=0.05),
+    "coman_arm": LearningGains(alpha_t=400.0, beta_t=32.0, lead_s=0.05),
+    "iiwa14": LearningGains(alpha_t=2400.0, beta_t=240.0, lead_s=0.05),
 }
 ENGINES = ("batched", "online")
 REACH_RADIUS_M = 0.14

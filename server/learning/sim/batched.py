@@ -26,6 +26,20 @@ from server.learning.validation import FloatArray
 JACOBIAN_STRIDE = 4
 
 
+def feedback_scale(plant: ImpedancePlant, gains: LearningGains) -> float | None:
+    """alpha_t / K_p when eq. 13's gains are proportional to the impedance's, else None.
+
+    Then eps = (alpha_t / K_p) J^T (K_p e + K_d e_dot) is a fixed fraction of the torque the
+    impedance actuators applied, which the joint actuator-torque sensors already recorded:
+    feedback-error learning (Kawato [23]), with no Jacobian evaluated after the rollout.
+    """
+    kp, kd = plant.gains.kp_n_per_m, plant.gains.kd_ns_per_m
+    if kd <= 0.0 or gains.alpha_t <= 0.0:
+        return None
+    scale = gains.alpha_t / kp
+    return scale if abs(gains.beta_t / kd - scale) <= 1e-9 * scale else None
+
+
 class BatchedEngine:
     """Runs B executions per call in C on ``nthread`` threads. A context manager (owns a pool).
 
@@ -50,6 +64,12 @@ class BatchedEngine:
         self._home = plant.home_state()
         _, base_rot = plant.robot.base_pose
         self._base_rot = np.asarray(base_rot)
+        self._feedback_scale = feedback_scale(plant, gains)
+        M = plant.n_joints
+        limited = plant.model.actuator_ctrllimited[:M].astype(bool)
+        ranges = plant.model.actuator_ctrlrange[:M]
+        self._motor_lo = np.where(limited, ranges[:, 0], -np.inf)
+        self._motor_hi = np.where(limited, ranges[:, 1], np.inf)
 
     def close(self) -> None:
         self._pool.close()
@@ -80,7 +100,7 @@ class BatchedEngine:
             control[b, :, M + 3 : M + 6] = plan.p_dot_d_m_s
         initial = np.tile(self._home, (len(plans), 1))
         state, sensordata = self._pool.rollout(model, self._datas, initial, control)
-        jobs = [(plans[b], state[b], sensordata[b]) for b in range(len(plans))]
+        jobs = [(plans[b], state[b], sensordata[b], control[b]) for b in range(len(plans))]
         if self._workers is None or len(jobs) == 1:
             return [self._record(*job) for job in jobs]
         return list(self._workers.map(lambda job: self._record(*job), jobs))
@@ -97,7 +117,7 @@ class BatchedEngine:
             regression.update_iteration(plan.schedule, with_lead(record.eps_nm, lead_steps))
 
     def _record(
-        self, plan: ExecutionPlan, state: FloatArray, sensors: FloatArray
+        self, plan: ExecutionPlan, state: FloatArray, sensors: FloatArray, control: FloatArray
     ) -> ExecutionRecord:
         model, M = self.plant.model, self.plant.n_joints
         nq = model.nq
@@ -105,8 +125,13 @@ class BatchedEngine:
         # before it, the one that p_d[k] is compared with.
         qpos = np.concatenate([self._home[None, 1 : 1 + nq], state[:-1, 1 : 1 + nq]])
         p, p_dot, tau = sensors[:, :3], sensors[:, 3:6], sensors[:, 6 : 6 + M]
-        J = self._jacobians(qpos)
-        eps = learning_signal(J, plan.p_d_m - p, plan.p_dot_d_m_s - p_dot, self.gains)
+        if self._feedback_scale is not None:
+            # What the motors applied (MuJoCo clamps ctrl to ctrlrange) leaves the impedance's.
+            motor = np.clip(control[:, :M], self._motor_lo, self._motor_hi)
+            eps = self._feedback_scale * (tau - motor)
+        else:
+            J = self._jacobians(qpos)
+            eps = learning_signal(J, plan.p_d_m - p, plan.p_dot_d_m_s - p_dot, self.gains)
         return ExecutionRecord(
             times_s=plan.times_s,
             p_d_m=plan.p_d_m,

@@ -78,45 +78,57 @@ class OnlineEngine:
         kn = self.plant.gains.kn_nms_per_rad
         kq = self.plant.gains.kq_nm_per_rad
         q_home = self.plant.robot.home_qpos
-        alpha_t, beta_t = self.gains.alpha_t, self.gains.beta_t
-        limit = self.plant.robot.torque_limit_nm
         R_T = self._base_rot.T
+        rotated = not np.allclose(R_T, np.eye(3))
         mujoco.mj_setState(model, data, self._home, mujoco.mjtState.mjSTATE_FULLPHYSICS)
         mujoco.mj_forward(model, data)
         # The covariance path of eq. 11 depends on psi(s(t)) only: take it for the whole
         # iteration up front, so each step applies eq. 10 with one multiply-add.
         step_gains = regression.iteration_gains(plan.schedule) if learn else None
         w = regression.w  # updated in place
-        p = np.empty((L, 3))
-        p_dot = np.empty((L, 3))
+        # Everything that does not depend on the state is laid out before the loop: the
+        # impedance set-points per step, and eq. 13's targets weighted by alpha_t, beta_t.
+        controls = np.zeros((L, model.nu))
+        controls[:, M : M + 3] = plan.p_d_m
+        controls[:, M + 3 : M + 6] = plan.p_dot_d_m_s
+        weights = np.repeat([self.gains.alpha_t, self.gains.beta_t], 3)
+        targets = np.hstack([plan.p_d_m, plan.p_dot_d_m_s]) * weights  # (L, 6)
+        ctrl, qfrc, q, qdot, sensors = (
+            data.ctrl,
+            data.qfrc_applied,
+            data.qpos,
+            data.qvel,
+            data.sensordata,
+        )
+        recorded = np.empty((L, model.nsensordata))
         qpos = np.empty((L, model.nq))
-        tau = np.empty((L, M))
+        tau_null = np.empty((L, model.nv))
         eps = np.empty((L, M))
         jac = np.empty((3, model.nv))
         mujoco.mj_jacSite(model, data, jac, None, site)
-        J = R_T @ jac
-        null = self._projector(J)
+        null = self._projector(R_T @ jac)
         psi_n = plan.psi_normalized
         for k in range(L):
-            data.ctrl[:M] = np.clip(psi_n[k] @ w.T, -limit, limit)
-            data.ctrl[M : M + 3] = plan.p_d_m[k]
-            data.ctrl[M + 3 : M + 6] = plan.p_dot_d_m_s[k]
-            tau_null = null @ (kq * (q_home - data.qpos) - kn * data.qvel)
-            data.qfrc_applied[:] = tau_null
-            qpos[k] = data.qpos
+            row = controls[k]
+            row[:M] = psi_n[k] @ w.T  # MuJoCo clamps the motors to their ctrlrange
+            ctrl[:] = row
+            # N (K_q (q_home - q) - K_n q_dot) with N from a forward pass <= 4 steps old.
+            tau_null[k] = null @ (kq * (q_home - q) - kn * qdot)
+            qfrc[:] = tau_null[k]
+            qpos[k] = q
             mujoco.mj_step(model, data)
             # mj_step evaluated sensors and kinematics at the state of step k, then integrated.
-            p[k] = data.sensordata[:3]
-            p_dot[k] = data.sensordata[3:6]
-            tau[k] = data.sensordata[6 : 6 + M] + tau_null
+            recorded[k] = sensors
             mujoco.mj_jacSite(model, data, jac, None, site)
-            J = R_T @ jac
-            e, e_dot = plan.p_d_m[k] - p[k], plan.p_dot_d_m_s[k] - p_dot[k]
-            eps[k] = J.T @ (alpha_t * e + beta_t * e_dot)  # eq. 13
+            J = R_T @ jac if rotated else jac
+            force = targets[k] - weights * recorded[k, :6]  # alpha_t e, beta_t e_dot
+            eps[k] = J.T @ (force[:3] + force[3:])  # eq. 13
             if step_gains is not None:
                 w += step_gains[k] * eps[k][:, None]  # eq. 10
             if k % NULLSPACE_STRIDE == 0:
                 null = self._projector(J)
+        p, p_dot = recorded[:, :3], recorded[:, 3:6]
+        tau = recorded[:, 6 : 6 + M] + tau_null[:, :M]
         return ExecutionRecord(
             times_s=plan.times_s,
             p_d_m=plan.p_d_m,
