@@ -91,7 +91,7 @@ class RecursiveRegression:
         want = (schedule.psi.shape[0], self.w.shape[0])
         if eps.shape != want:
             raise InvalidInputError("eps", f"expected shape {want}, got {eps.shape}")
-        if np.all(self.P == self.P[0]):
+        if np.all(self.P[0] == self.P):
             # Eq. 11 never sees the joint: from equal P every joint shares one path, (T, N).
             Q0 = 1.0 / self.P[0]
             P_next = 1.0 / (schedule.A * Q0 + schedule.C)
