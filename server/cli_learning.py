@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, ParamSpec
 
 import numpy as np
 import typer
@@ -11,10 +13,12 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn
 from rich.table import Table
 
+from server.learning.errors import CmpError
 from server.learning.learner import IterationLog, LearningConfig, learn
 from server.learning.protocols.setup import make_engine, plans_for, reach_dmp
 from server.learning.robots import load_robot
 
+P = ParamSpec("P")
 console = Console()
 reproduce_app = typer.Typer(help="Reproduce the paper's experiments (figures + JSON).")
 
@@ -22,18 +26,32 @@ EngineOpt = Annotated[str, typer.Option(help="batched (rollout in C) or online (
 
 
 def register(app: typer.Typer) -> None:
-    app.command("learn")(learn_command)
+    app.command("learn")(friendly(learn_command))
     app.add_typer(reproduce_app, name="reproduce")
+
+
+def friendly(command: Callable[P, None]) -> Callable[P, None]:
+    """Bad input or a missing model ends the command with its message, not a traceback."""
+
+    @functools.wraps(command)
+    def run(*args: P.args, **kwargs: P.kwargs) -> None:
+        try:
+            command(*args, **kwargs)
+        except CmpError as exc:
+            console.print(f"[red]error:[/red] {exc}")
+            raise typer.Exit(code=2) from None
+
+    return run
 
 
 def learn_command(
     robot: Annotated[str, typer.Option(help="Robot of the registry.")] = "coman_arm",
     offset: Annotated[
-        tuple[float, float, float], typer.Option(help="Goal offset DX DY DZ [m] from home.")
+        tuple[float, float, float], typer.Option(help="Goal offset DX DY DZ (m) from home.")
     ] = (0.14, 0.0, 0.0),
     engine: EngineOpt = "batched",
-    duration: Annotated[float, typer.Option(help="Movement duration tau [s].")] = 1.0,
-    mean_error_mm: Annotated[float, typer.Option(help="e_c as a mean error [mm].")] = 1.0,
+    duration: Annotated[float, typer.Option(help="Movement duration tau (s).")] = 1.0,
+    mean_error_mm: Annotated[float, typer.Option(help="e_c as a mean error (mm).")] = 1.0,
     max_iterations: Annotated[int, typer.Option()] = 15,
 ) -> None:
     """Learn the TP of one minimum-jerk reach under low-gain impedance control."""
@@ -60,6 +78,7 @@ def learn_command(
 
 
 @reproduce_app.command("reach")
+@friendly
 def reproduce_reach(
     out: Annotated[Path, typer.Option(help="Output folder.")],
     robot: Annotated[str, typer.Option()] = "coman_arm",
@@ -91,6 +110,7 @@ def reproduce_reach(
 
 
 @reproduce_app.command("expand")
+@friendly
 def reproduce_expand(
     out: Annotated[Path, typer.Option(help="Output folder.")],
     robot: Annotated[str, typer.Option()] = "coman_arm",
@@ -119,6 +139,7 @@ def reproduce_expand(
 
 
 @reproduce_app.command("beyond")
+@friendly
 def reproduce_beyond(
     out: Annotated[Path, typer.Option(help="Output folder.")],
     robot: Annotated[str, typer.Option()] = "coman_arm",
