@@ -11,10 +11,7 @@ for ``GET /api/v1/cmps/{id}`` (random ids) and ``GET /api/v1/cmps?limit=PAGE&off
 
 from __future__ import annotations
 
-import os
 import random
-import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -23,7 +20,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from bench.service import free_port, wait_until_up
+from bench.service import serving
 
 N_CMPS = 1_000
 N_LATENCY = 2_000
@@ -38,17 +35,7 @@ def run() -> dict[str, float]:
     with tempfile.TemporaryDirectory(prefix="cmpdb-bench-") as tmp:
         url = f"sqlite:///{Path(tmp) / 'bench.sqlite3'}"
         ids = _seed(url)
-        port = free_port()
-        command = [sys.executable, "-m", "server.cli", "serve", "--port", str(port)]
-        server = subprocess.Popen(
-            [*command, "--database-url", url, "--viewer-port", "0"],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-            env={**os.environ, "CMPDB_VIEWER_PORT": "0"},
-        )
-        try:
-            base = f"http://127.0.0.1:{port}/api/v1"
-            wait_until_up(base, server)
+        with serving(url) as base:
             rng = random.Random(4)
             get_paths = [f"/cmps/{rng.choice(ids)}" for _ in range(N_THROUGHPUT)]
             offsets = [rng.randrange(0, N_CMPS - PAGE) for _ in range(N_THROUGHPUT)]
@@ -61,9 +48,6 @@ def run() -> dict[str, float]:
                 figures[f"api_{key}_p99_ms"] = float(np.percentile(latencies_ms, 99))
                 figures[f"api_{key}_rps"] = _throughput(base, paths)
             return figures
-        finally:
-            server.terminate()
-            server.wait(timeout=10)
 
 
 def _seed(url: str) -> list[int]:

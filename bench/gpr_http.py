@@ -13,9 +13,6 @@ in a subprocess on a free 127.0.0.1 port; one keep-alive httpx client measures
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -24,7 +21,7 @@ import httpx
 import numpy as np
 
 from bench.gpr import HI, LO, synthetic_cmp
-from bench.service import free_port, wait_until_up
+from bench.service import serving
 
 N_CMPS = 1_000
 N_QUERIES = 1_000
@@ -39,17 +36,7 @@ def run() -> dict[str, float]:
     with tempfile.TemporaryDirectory(prefix="cmpdb-bench-gpr-") as tmp:
         url = f"sqlite:///{Path(tmp) / 'bench.sqlite3'}"
         _seed(url, LO + rng.uniform(size=(N_CMPS, 4)) * (HI - LO))
-        port = free_port()
-        command = [sys.executable, "-m", "server.cli", "serve", "--port", str(port)]
-        server = subprocess.Popen(
-            [*command, "--database-url", url, "--viewer-port", "0"],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-            env={**os.environ, "CMPDB_VIEWER_PORT": "0"},
-        )
-        try:
-            base = f"http://127.0.0.1:{port}/api/v1"
-            wait_until_up(base, server)
+        with serving(url) as base:
             queries = (LO + rng.uniform(size=(N_QUERIES + N_PERSIST + 2, 4)) * (HI - LO)).tolist()
             figures: dict[str, float] = {}
             with httpx.Client(base_url=base, timeout=120.0) as client:
@@ -68,9 +55,6 @@ def run() -> dict[str, float]:
                 _seed(url, np.array([queries[-1]]), create_robot=False)
                 figures["gpr_http_refit_s_1000"] = _timed(client, queries[-2]) / 1e3
             return figures
-        finally:
-            server.terminate()
-            server.wait(timeout=10)
 
 
 def _timed(client: httpx.Client, query: list[float], *, persist: bool = False) -> float:

@@ -16,9 +16,6 @@ the view off (``--viewer-port 0``).
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -29,7 +26,7 @@ from typing import Any
 import httpx
 import numpy as np
 
-from bench.service import free_port, wait_until_up
+from bench.service import free_port, serving
 
 N_REQUESTS = 2_000
 N_WARMUP = 50
@@ -52,30 +49,20 @@ def run() -> dict[str, float]:
 def _measure(*, viewer: bool) -> dict[str, float]:
     with tempfile.TemporaryDirectory(prefix="cmpdb-bench-jobs-") as tmp:
         url = f"sqlite:///{Path(tmp) / 'jobs.sqlite3'}"
-        port, viewer_port = free_port(), free_port() if viewer else 0
-        command = [sys.executable, "-m", "server.cli", "serve", "--port", str(port)]
-        env = {**os.environ, "CMPDB_JOB_RUNNER": "embedded", "CMPDB_JOB_WORKERS": "1"}
-        server = subprocess.Popen(
-            [*command, "--database-url", url, "--viewer-port", str(viewer_port)],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-            env=env,
-        )
-        try:
-            base = f"http://127.0.0.1:{port}/api/v1"
-            wait_until_up(base, server)
-            with httpx.Client(base_url=base, timeout=10.0) as client:
-                cmp_id = _create_cmp(client)
-                idle = [latency for _sent, latency in _health_samples(client, N_REQUESTS)]
-                driver = _JobDriver(base, cmp_id)
-                driver.start()
-                driver.first_running.wait(timeout=120)
-                samples = _health_samples(client, N_REQUESTS)
-                driver.stop()
-                windows = driver.windows(client)
-        finally:
-            server.terminate()
-            server.wait(timeout=20)
+        viewer_port = free_port() if viewer else 0
+        job_env = {"CMPDB_JOB_RUNNER": "embedded", "CMPDB_JOB_WORKERS": "1"}
+        with (
+            serving(url, viewer_port=viewer_port, env=job_env) as base,
+            httpx.Client(base_url=base, timeout=10.0) as client,
+        ):
+            cmp_id = _create_cmp(client)
+            idle = [latency for _sent, latency in _health_samples(client, N_REQUESTS)]
+            driver = _JobDriver(base, cmp_id)
+            driver.start()
+            driver.first_running.wait(timeout=120)
+            samples = _health_samples(client, N_REQUESTS)
+            driver.stop()
+            windows = driver.windows(client)
     during = [latency for sent, latency in samples if any(a <= sent <= b for a, b in windows)]
     if len(during) < N_REQUESTS // 4:
         raise RuntimeError(f"only {len(during)} health samples fell inside a running job")

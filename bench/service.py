@@ -1,10 +1,14 @@
-"""Shared by the HTTP benchmarks: a free loopback port and waiting for `cmpdb serve`."""
+"""Shared by the HTTP benchmarks: `cmpdb serve` in a subprocess on a free loopback port."""
 
 from __future__ import annotations
 
+import os
 import socket
 import subprocess
+import sys
 import time
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 
 import httpx
 
@@ -28,3 +32,25 @@ def wait_until_up(base: str, server: subprocess.Popen[bytes], timeout_s: float =
             pass
         time.sleep(0.1)
     raise RuntimeError("cmpdb serve did not come up")
+
+
+@contextmanager
+def serving(
+    database_url: str, *, viewer_port: int = 0, env: Mapping[str, str] | None = None
+) -> Iterator[str]:
+    """`cmpdb serve` in a subprocess on a free loopback port; yields its API base URL."""
+    port = free_port()
+    command = [sys.executable, "-m", "server.cli", "serve", "--port", str(port)]
+    server = subprocess.Popen(
+        [*command, "--database-url", database_url, "--viewer-port", str(viewer_port)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env={**os.environ, "CMPDB_VIEWER_PORT": str(viewer_port), **(env or {})},
+    )
+    try:
+        base = f"http://127.0.0.1:{port}/api/v1"
+        wait_until_up(base, server)
+        yield base
+    finally:
+        server.terminate()
+        server.wait(timeout=20)
