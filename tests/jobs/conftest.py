@@ -20,6 +20,10 @@ from fastapi.testclient import TestClient  # noqa: E402
 
 #: Reaches of 0.5 s keep each job to a fraction of a second of simulation.
 DURATION_S = 0.5
+#: Jobs that must still run when the test acts on them (cancel, restart): 1.5 s reaches on
+#: the online engine take ~75 ms an execution, so e_c = 1 nm keeps them busy for seconds.
+SLOW_JOB = {"e_c": 1e-9, "max_iterations": 40, "engine": "online"}
+SLOW_DURATION_S = 1.5
 
 
 def jobs_settings(tmp_path, **overrides: Any) -> Settings:
@@ -38,10 +42,12 @@ def jobs_api(tmp_path) -> Iterator[TestClient]:
         yield client
 
 
-def reach_body(offset_m: tuple[float, float, float], name: str = "reach") -> dict[str, Any]:
+def reach_body(
+    offset_m: tuple[float, float, float], name: str = "reach", duration_s: float = DURATION_S
+) -> dict[str, Any]:
     robot = load_robot("coman_arm")
     home = robot.home_ee_position_m()
-    times, positions = min_jerk_demo(home, home + np.asarray(offset_m), DURATION_S, 200.0)
+    times, positions = min_jerk_demo(home, home + np.asarray(offset_m), duration_s, 200.0)
     return {
         "robot": "coman_arm",
         "name": name,

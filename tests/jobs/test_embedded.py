@@ -8,11 +8,19 @@ import numpy as np
 from fastapi.testclient import TestClient
 
 from server.api.main import create_app
-from tests.jobs.conftest import finished, jobs_settings, reach_body, wait_for
+from tests.jobs.conftest import (
+    DURATION_S,
+    SLOW_DURATION_S,
+    SLOW_JOB,
+    finished,
+    jobs_settings,
+    reach_body,
+    wait_for,
+)
 
 
-def _cmp(client: TestClient, offset=(0.14, 0.0, 0.0), name="reach") -> int:
-    response = client.post("/api/v1/cmps", json=reach_body(offset, name))
+def _cmp(client: TestClient, offset=(0.14, 0.0, 0.0), name="reach", duration_s=DURATION_S) -> int:
+    response = client.post("/api/v1/cmps", json=reach_body(offset, name, duration_s))
     assert response.status_code == 201, response.text
     return response.json()["id"]
 
@@ -61,8 +69,8 @@ def test_learn_job_lifecycle_and_sse(jobs_api: TestClient) -> None:
 
 
 def test_cancel_takes_effect_within_one_iteration(jobs_api: TestClient) -> None:
-    cmp_id = _cmp(jobs_api)
-    body = {"type": "learn", "cmp_id": cmp_id, "e_c": 1e-9, "max_iterations": 100}
+    cmp_id = _cmp(jobs_api, duration_s=SLOW_DURATION_S)
+    body = {"type": "learn", "cmp_id": cmp_id, **SLOW_JOB}
     job_id = jobs_api.post("/api/v1/jobs", json=body).json()["id"]
     wait_for(jobs_api, job_id, lambda j: j["iterations_done"] >= 1)
     assert jobs_api.post(f"/api/v1/jobs/{job_id}/cancel").status_code == 202
@@ -76,15 +84,10 @@ def test_cancel_takes_effect_within_one_iteration(jobs_api: TestClient) -> None:
 
 def test_restart_interrupts_and_resume_continues_from_the_persisted_tp(tmp_path) -> None:
     settings = jobs_settings(tmp_path)
-    body_for = lambda cmp_id: {  # noqa: E731
-        "type": "learn",
-        "cmp_id": cmp_id,
-        "e_c": 1e-9,
-        "max_iterations": 40,
-    }
     with TestClient(create_app(settings)) as client:
-        cmp_id = _cmp(client)
-        job_id = client.post("/api/v1/jobs", json=body_for(cmp_id)).json()["id"]
+        cmp_id = _cmp(client, duration_s=SLOW_DURATION_S)
+        body = {"type": "learn", "cmp_id": cmp_id, **SLOW_JOB}
+        job_id = client.post("/api/v1/jobs", json=body).json()["id"]
         wait_for(client, job_id, lambda j: j["iterations_done"] >= 2)
     # The service stopped mid-job (its worker processes were terminated).
     with TestClient(create_app(settings)) as client:
