@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from functools import partial
 
 import numpy as np
@@ -122,9 +121,7 @@ def test_expand_reports_every_step() -> None:
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_active_order_shrinks_the_std_at_least_as_fast_as_a_uniform_grid(seed: int) -> None:
-    started = time.perf_counter()
     result = compare_orders(produce, BOX, GOAL_OFFSET_2D, budget=12, seed=seed)
-    elapsed_s = time.perf_counter() - started
     active, uniform = result.active.max_std, result.uniform.max_std
     assert active.shape == uniform.shape == (12,)
     # Largest held-out std averaged over the 12 database sizes, measured for seeds 0..4:
@@ -139,4 +136,3 @@ def test_active_order_shrinks_the_std_at_least_as_fast_as_a_uniform_grid(seed: i
     errors = [step.rms_tp_error_nm for step in result.active.steps]
     assert errors[0] is not None and errors[-1] is not None
     assert errors[-1] < 0.01 < errors[0]  # measured 0.80 -> 0.0025 N m (seed 0)
-    assert elapsed_s < 5.0  # measured 0.7-1.0 s

@@ -37,7 +37,7 @@ def test_expansion_starts_from_zero_then_reuses_what_it_learned(coman) -> None:
     assert again.provenance == "generalized" and again.result.iterations == 0
     assert added == [0, 1]
     assert again.cmp is not None and again.cmp.metadata["provenance"] == "generalized"
-    assert np.all(np.isfinite(again.cmp.tp.w)) if again.cmp.tp else False
+    assert again.cmp.tp is not None and np.all(np.isfinite(again.cmp.tp.w))
 
 
 def test_expand_protocol(coman) -> None:

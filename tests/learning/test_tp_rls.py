@@ -165,7 +165,7 @@ def test_cmp_round_trip_is_exact_and_checks_shapes() -> None:
     data = cmp.to_dict()
     again = Cmp.from_dict(data)
     assert again.to_dict() == data
-    assert np.array_equal(again.tp.w, tp.w) if again.tp else False
+    assert again.tp is not None and np.array_equal(again.tp.w, tp.w)
     untrained = Cmp.from_dict({**data, "tp": None})
     assert untrained.tp is None
     with pytest.raises(InvalidInputError) as info:
