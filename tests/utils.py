@@ -5,12 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-
-def min_jerk(times_s: NDArray[np.float64], duration_s: float, p0_m, p1_m) -> NDArray[np.float64]:
-    """Minimum-jerk point-to-point motion from p0 to p1 in ``duration_s``. Shape (n, D) [m]."""
-    u = np.clip(np.asarray(times_s) / duration_s, 0.0, 1.0)[:, None]
-    p0, p1 = np.asarray(p0_m, dtype=float), np.asarray(p1_m, dtype=float)
-    return p0 + (p1 - p0) * (10 * u**3 - 15 * u**4 + 6 * u**5)
+from server.learning.protocols.setup import min_jerk
 
 
 def assert_finite(*arrays: NDArray[np.float64]) -> None:
@@ -53,12 +48,6 @@ def simulate_reach(robot, gains, offset_m, *, duration_s: float = 1.0, tau_f=Non
     result = {k: np.array(v) for k, v in out.items()}
     result["p_d"] = p_d
     return result
-
-
-def reach_offsets_m(radius_m: float = 0.14) -> list[NDArray[np.float64]]:
-    """The 8 reach offsets of experiment 1: a circle in the base x-y plane, 0, 45, ... 315 deg."""
-    angles = 2.0 * np.pi * np.arange(8) / 8
-    return [radius_m * np.array([np.cos(a), np.sin(a), 0.0]) for a in angles]
 
 
 # --- GPR generalization (tests/learning/test_generalize.py, test_active.py) ---------------

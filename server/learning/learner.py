@@ -189,10 +189,10 @@ def learn(
                     )
                 else:
                     tps[i] = tps[i].with_weights(w)
+            # After the update, so a runner can persist the TP that learning goes on from.
+            log = replace(logs[i], tp_next=tps[i] if results[i] is None else None)
+            traces[i][-1] = log
             if iter_callback is not None:
-                # After the update, so a runner can persist the TP that learning goes on from.
-                log = replace(logs[i], tp_next=tps[i] if results[i] is None else None)
-                traces[i][-1] = log
                 iter_callback(i, iteration, log)
     for i, result in enumerate(results):
         if result is None:

@@ -11,6 +11,7 @@ import pytest
 
 from server.learning import InvalidInputError, ModelUnavailableError
 from server.learning.kinematics import solve_position_ik
+from server.learning.protocols.setup import reach_offsets_m
 from server.learning.robots import (
     ImpedanceGains,
     Robot,
@@ -18,7 +19,7 @@ from server.learning.robots import (
     list_robots,
     load_robot,
 )
-from tests.utils import reach_offsets_m, simulate_reach
+from tests.utils import simulate_reach
 
 REACH_RADIUS_M = 0.14
 
@@ -96,7 +97,7 @@ def test_robot_structure_and_home_fk(robot: Robot) -> None:
 def test_home_reaches_are_feasible_away_from_limits(robot: Robot) -> None:
     """IK to the 8 targets of the reach protocol; each stays >= 0.3 rad from every limit."""
     p_home = robot.home_ee_position_m()
-    for offset in reach_offsets_m(REACH_RADIUS_M):
+    for offset in reach_offsets_m(8, REACH_RADIUS_M):
         result = solve_position_ik(robot, p_home + offset)
         assert result.error_m < 1e-6  # reached, 1 um
         assert result.joint_margins_rad(robot.model).min() > 0.3  # rad, ~17 deg
@@ -113,7 +114,7 @@ def _reach_stats(robot: Robot, gains: ImpedanceGains, offset: np.ndarray) -> tup
 
 def test_coman_presets_on_all_eight_reaches() -> None:
     robot = load_robot("coman_arm")
-    for offset in reach_offsets_m(REACH_RADIUS_M):
+    for offset in reach_offsets_m(8, REACH_RADIUS_M):
         low_mean_m, _ = _reach_stats(robot, robot.gains["low"], offset)
         stiff_mean_m, stiff_max_m = _reach_stats(robot, robot.gains["stiff"], offset)
         assert low_mean_m >= 0.01  # zero TP misses by >= 1 cm mean (issue 3)
@@ -124,7 +125,7 @@ def test_coman_presets_on_all_eight_reaches() -> None:
 
 def test_iiwa_presets_on_two_reaches() -> None:
     robot = _iiwa_or_skip()
-    for offset in reach_offsets_m(REACH_RADIUS_M)[::4]:  # forward and backward
+    for offset in reach_offsets_m(8, REACH_RADIUS_M)[::4]:  # forward and backward
         low_mean_m, _ = _reach_stats(robot, robot.gains["low"], offset)
         stiff_mean_m, _ = _reach_stats(robot, robot.gains["stiff"], offset)
         assert low_mean_m >= 0.01  # 1 cm
@@ -157,7 +158,7 @@ def test_iiwa_needs_the_null_space_posture_spring() -> None:
     robot = _iiwa_or_skip()
     low = robot.gains["low"]
     no_spring = ImpedanceGains(low.kp_n_per_m, low.kd_ns_per_m, low.kn_nms_per_rad)
-    offset = reach_offsets_m(REACH_RADIUS_M)[4]
+    offset = reach_offsets_m(8, REACH_RADIUS_M)[4]
     lo, hi = robot.model.jnt_range.T
     margins = []
     for gains in (no_spring, low):

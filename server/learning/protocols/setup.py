@@ -36,14 +36,19 @@ def learning_gains(robot: Robot, engine: str) -> LearningGains:
     return gains if engine == "batched" else LearningGains(gains.alpha_t, gains.beta_t)
 
 
+def min_jerk(times_s: ArrayLike, duration_s: float, p0_m: ArrayLike, p1_m: ArrayLike) -> FloatArray:
+    """Minimum-jerk point-to-point positions at ``times_s`` [s]. Shape (n, D) [m]."""
+    u = np.clip(np.asarray(times_s, dtype=float) / duration_s, 0.0, 1.0)[:, None]
+    p0, p1 = np.asarray(p0_m, dtype=float), np.asarray(p1_m, dtype=float)
+    return np.asarray(p0 + (p1 - p0) * (10 * u**3 - 15 * u**4 + 6 * u**5))
+
+
 def min_jerk_demo(
     p0_m: ArrayLike, p1_m: ArrayLike, duration_s: float, rate_hz: float = DEMO_RATE_HZ
 ) -> tuple[FloatArray, FloatArray]:
     """A synthetic demonstration: (times [s] Shape (n,), positions [m] Shape (n, 3))."""
     times = np.arange(0.0, duration_s + 0.5 / rate_hz, 1.0 / rate_hz)
-    u = np.clip(times / duration_s, 0.0, 1.0)[:, None]
-    p0, p1 = np.asarray(p0_m, dtype=float), np.asarray(p1_m, dtype=float)
-    return times, p0 + (p1 - p0) * (10 * u**3 - 15 * u**4 + 6 * u**5)
+    return times, min_jerk(times, duration_s, p0_m, p1_m)
 
 
 def reach_offsets_m(n_targets: int = 8, radius_m: float = REACH_RADIUS_M) -> FloatArray:
