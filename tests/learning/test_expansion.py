@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from sklearn.gaussian_process import GaussianProcessRegressor
 
 from server.learning.expansion import expand
+from server.learning.gpr.hyper import JITTER, KernelParams, fit_hyperparameters, length_scale_floor
+from server.learning.gpr.layout import OutputLayout
 from server.learning.gpr.space import GOAL_OFFSET_2D
 from server.learning.protocols.beyond import run_active, run_duration_payload
 from server.learning.protocols.expand import run_expand
@@ -40,8 +43,13 @@ def test_expansion_starts_from_zero_then_reuses_what_it_learned(coman) -> None:
     assert again.cmp.tp is not None and np.all(np.isfinite(again.cmp.tp.w))
 
 
-def test_expand_protocol(coman) -> None:
-    report = run_expand(coman)
+@pytest.fixture(scope="module")
+def expand_report(coman):
+    return run_expand(coman)
+
+
+def test_expand_protocol(expand_report) -> None:
+    report = expand_report
     data = report.to_dict()
     assert all(r.converged for r in report.cold)
     assert all(s.result.converged for s in report.warm)
@@ -49,12 +57,39 @@ def test_expand_protocol(coman) -> None:
     # The 9th query between two learned ones passes e_c from the generalized CMP at once.
     assert data["interior"]["iterations"] == 0
     assert data["interior"]["mean_error_m"] < 1e-3  # 1 mm
-    # Measured 27 cold vs 22 warm iterations (ratio 1.23): generalization helps, but the
-    # issue's goal of 2 is not reached (see the closing note of issue 5).
-    assert data["ratio"] >= 1.15
+    # Measured 27 cold vs 21 warm iterations (ratio 1.29): generalization helps, but the
+    # issue's goal of 2 is not reached (see the closing notes of issue 5).
+    assert data["ratio"] >= 1.2
     assert np.mean([t[0] for t in data["warm"]["mean_error_m"][1:]]) < np.mean(
         [t[0] for t in data["cold"]["mean_error_m"]]
     )
+
+
+def test_hyperparameter_fit_on_learned_reaches_does_not_depend_on_its_start(
+    expand_report,
+) -> None:
+    """Without the length-scale floor, starts at l >= 3 ended at l = 0.01 ("all noise"): the
+    22.5 degree estimate was then the examples' mean (27.9 mm tracking error, not 0.68 mm)."""
+    cmps = [step.cmp for step in expand_report.warm if step.cmp is not None]
+    layout = OutputLayout.of(cmps[0])
+    C = np.stack([cmp.c for cmp in cmps])
+    Y = np.stack([layout.vector(cmp) for cmp in cmps])
+    Y = Y[:, np.ptp(Y, axis=0) > 1e-9 * np.maximum(1.0, np.abs(Y).max(axis=0))]
+    X = (C - C.mean(axis=0)) / C.std(axis=0)
+    Y = (Y - Y.mean(axis=0)) / Y.std(axis=0)
+    floor = length_scale_floor(X)
+    assert 0.5 < floor < 0.6  # half of the 45 degree chord, 1.08 in normalised units
+    z = (expand_report.interior.query - C.mean(axis=0)) / C.std(axis=0)
+    predictions, length_scales = [], []
+    for start_l in (0.05, 1.0, 3.0, 5.0, 30.0):
+        start = np.log([1.0, start_l, start_l, 1e-4])
+        kernel, _ = fit_hyperparameters(X, Y, n_restarts=0, rng=None, starts=[start])
+        gp = GaussianProcessRegressor(kernel=kernel, optimizer=None, alpha=JITTER).fit(X, Y)
+        predictions.append(gp.predict(z[None])[0])
+        length_scales.append(KernelParams.of(kernel).length_scales)
+    assert np.all(np.stack(length_scales) > 1.0)  # measured 1.9 and 2.2 from every start
+    spread = np.ptp(np.stack(predictions), axis=0).max()
+    assert spread < 1e-3  # normalised units: one optimum; measured ~1e-5
 
 
 def test_generalizing_over_duration_and_payload_saves_iterations(coman) -> None:

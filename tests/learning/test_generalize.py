@@ -21,7 +21,11 @@ from server.learning.generalize import (
     GprModel,
     QuerySpace,
 )
-from server.learning.gpr.hyper import make_kernel, shared_log_marginal_likelihood
+from server.learning.gpr.hyper import (
+    DEFAULT_LENGTH_SCALE,
+    make_kernel,
+    shared_log_marginal_likelihood,
+)
 from server.learning.gpr.model import min_examples_to_fit
 from tests.utils import assert_finite, circle_queries, synthetic_learned_cmp
 
@@ -223,7 +227,7 @@ def test_few_examples_keep_default_hyperparameters() -> None:
     six = GprModel.fit([synthetic_learned_cmp(c) for c in circle_queries(6)], GOAL_OFFSET_2D)
     assert five.kernel_params is not None and six.kernel_params is not None
     assert five.kernel_params.amplitude == 1.0
-    assert np.all(five.kernel_params.length_scales == 1.0)
+    assert np.all(five.kernel_params.length_scales == DEFAULT_LENGTH_SCALE)
     assert six.kernel_params.amplitude != 1.0  # fitted
 
 

@@ -14,6 +14,7 @@ objects and L-BFGS-B, and the posterior is then built by sklearn with ``optimize
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,22 +24,49 @@ from sklearn.gaussian_process.kernels import RBF, ConstantKernel, Kernel, WhiteK
 
 from server.learning.validation import FloatArray
 
-#: Bounds in normalised units (inputs and outputs have unit std over the examples).
+#: Bounds in normalised units (inputs and outputs have unit std over the examples). The
+#: length scale's lower bound is raised per data set by ``length_scale_floor``.
 AMPLITUDE_BOUNDS = (1e-2, 1e2)
 LENGTH_SCALE_BOUNDS = (1e-2, 1e2)
+#: Length scales are kept above this share of the examples' median nearest-neighbour distance.
+NEIGHBOUR_SHARE = 0.5
 #: The noise floor keeps K well conditioned when a large database has near-duplicate
 #: queries; 1e-6 of the output variance is far below any learning error we care about.
 NOISE_BOUNDS = (1e-6, 1e-1)
 NOISE_INITIAL = 1e-4
+#: The length scale a fit starts from, and keeps while there are too few examples to fit
+#: (``model.min_examples_to_fit``): twice the examples' spread, a smooth prior. Learned TPs
+#: vary almost affinely with the goal (measured on the 8 reach TPs of coman_arm: 79 % of
+#: their variance is the first harmonic over the direction, 2 % the second), and a long RBF
+#: length scale interpolates such a function nearly as a plane. Measured on the expand
+#: protocol over six learning orders: warm iterations 20-22 with 2.0 against 21-24 with 1.0.
+DEFAULT_LENGTH_SCALE = 2.0
 #: Added to K's diagonal on top of the white kernel, as sklearn's ``alpha`` does.
 JITTER = 1e-10
 
 
-def make_kernel(n_dims: int) -> Kernel:
+def make_kernel(n_dims: int, length_scale_min: float = LENGTH_SCALE_BOUNDS[0]) -> Kernel:
     """Constant x RBF (one length scale per query dimension) + white noise."""
     return ConstantKernel(1.0, AMPLITUDE_BOUNDS) * RBF(
-        np.ones(n_dims), LENGTH_SCALE_BOUNDS
+        np.full(n_dims, DEFAULT_LENGTH_SCALE), (length_scale_min, LENGTH_SCALE_BOUNDS[1])
     ) + WhiteKernel(NOISE_INITIAL, NOISE_BOUNDS)
+
+
+def length_scale_floor(X: FloatArray) -> float:
+    """Smallest length scale worth fitting for normalised queries ``X`` Shape (n, K).
+
+    Below about half the spacing of the examples, neighbouring examples are uncorrelated and
+    the posterior mean is the examples' mean everywhere except on top of them. Maximum
+    likelihood can still prefer that "all noise" optimum when the outputs have a few sharp
+    features (measured: 8 learned reach TPs, fitted from some starts to l = 0.01, left the
+    22.5 degree query at 27.9 mm instead of 0.68 mm). The floor is NEIGHBOUR_SHARE times the
+    median nearest-neighbour distance; it shrinks as the database grows denser.
+    """
+    d2 = np.sum((X[:, None, :] - X[None, :, :]) ** 2, axis=-1)
+    np.fill_diagonal(d2, np.inf)
+    nearest = np.sqrt(d2.min(axis=1))
+    floor = NEIGHBOUR_SHARE * float(np.median(nearest[np.isfinite(nearest)]))
+    return float(np.clip(floor, LENGTH_SCALE_BOUNDS[0], 1.0))
 
 
 @dataclass(frozen=True)
@@ -89,11 +117,18 @@ def shared_log_marginal_likelihood(
 
 
 def fit_hyperparameters(
-    X: FloatArray, Y: FloatArray, *, n_restarts: int, rng: np.random.Generator
+    X: FloatArray,
+    Y: FloatArray,
+    *,
+    n_restarts: int,
+    rng: np.random.Generator,
+    starts: Sequence[FloatArray] | None = None,
 ) -> tuple[Kernel, float]:
     """Maximise the shared log marginal likelihood from the default start + ``n_restarts``
-    log-uniform random starts. Returns the fitted kernel and its log marginal likelihood."""
-    kernel = make_kernel(X.shape[1])
+    log-uniform random starts. Returns the fitted kernel and its log marginal likelihood.
+    Length scales are bounded below by ``length_scale_floor(X)``. ``starts`` (log
+    hyperparameters, clipped to the bounds) replaces the default and random starts."""
+    kernel = make_kernel(X.shape[1], length_scale_floor(X))
     bounds = kernel.bounds
     work = kernel.clone_with_theta(kernel.theta)
 
@@ -103,9 +138,12 @@ def fit_hyperparameters(
             return 1e300, np.zeros_like(theta)
         return -lml, -gradient
 
-    starts = [kernel.theta] + [rng.uniform(bounds[:, 0], bounds[:, 1]) for _ in range(n_restarts)]
+    if starts is None:
+        random = [rng.uniform(bounds[:, 0], bounds[:, 1]) for _ in range(n_restarts)]
+        starts = [kernel.theta, *random]
     best_theta, best_value = kernel.theta, np.inf
-    for theta0 in starts:
+    for start in starts:
+        theta0 = np.clip(start, bounds[:, 0], bounds[:, 1])
         result = minimize(objective, theta0, jac=True, method="L-BFGS-B", bounds=bounds)
         if np.isfinite(result.fun) and result.fun < best_value:
             best_theta, best_value = np.clip(result.x, bounds[:, 0], bounds[:, 1]), result.fun

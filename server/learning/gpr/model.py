@@ -53,7 +53,8 @@ def min_examples_to_fit(n_dims: int) -> int:
     +-1 after normalisation), so maximum likelihood picks length scales far below the example
     spacing: std ~ prior everywhere, useless for interpolation and for active selection.
     Measured on the 2-D synthetic family: degenerate fits up to 5 examples, sound from 6.
-    Below 2 K + 2 the defaults hold: s^2 = 1, l = 1 (the examples' spread), noise 1e-4.
+    Below 2 K + 2 the defaults hold: s^2 = 1, l = ``DEFAULT_LENGTH_SCALE`` (twice the
+    examples' spread), noise 1e-4.
     """
     return 2 * n_dims + 2
 
