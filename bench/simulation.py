@@ -21,6 +21,8 @@ from server.learning.robots import load_robot
 from server.learning.sim.plant import ImpedancePlant
 
 REPEATS = 5
+#: The thread speedup is a ratio of two best-of-N times; more runs make each best reliable.
+SPEEDUP_REPEATS = 11
 
 
 def _best_rate(steps: int, work: Callable[[], object]) -> float:
@@ -65,12 +67,20 @@ def run() -> dict[str, float]:
             rate = _best_rate(3 * n_steps, lambda e=engine: learn(e, plans[:1], config=config))
         figures[f"{kind}_steps_per_s"] = rate
         figures[f"{kind}_ratio"] = rate / raw_rate
-    rates = {}
-    for nthread in (1, 2):
-        with make_engine(robot, "batched", nthread=nthread) as engine:
-            rates[nthread] = _best_rate(
-                3 * n_steps * len(plans), lambda e=engine: learn(e, plans, config=config)
-            )
+    # 1 and 2 threads alternate, so a burst of load from other tenants of this shared machine
+    # hits both sides of the ratio alike (in blocks, one burst once gave 1.30 against 1.65-1.94).
+    engines = {n: make_engine(robot, "batched", nthread=n) for n in (1, 2)}
+    best = {n: np.inf for n in engines}
+    try:
+        for _ in range(SPEEDUP_REPEATS):
+            for n, engine in engines.items():
+                started = time.perf_counter()
+                learn(engine, plans, config=config)
+                best[n] = min(best[n], time.perf_counter() - started)
+    finally:
+        for engine in engines.values():
+            engine.close()
+    rates = {n: 3 * n_steps * len(plans) / seconds for n, seconds in best.items()}
     figures["batched_8_targets_1thread_steps_per_s"] = rates[1]
     figures["batched_8_targets_2thread_steps_per_s"] = rates[2]
     figures["batched_2thread_speedup"] = rates[2] / rates[1]
