@@ -8,7 +8,7 @@ from sklearn.gaussian_process import GaussianProcessRegressor
 
 from server.learning.expansion import expand
 from server.learning.gpr.hyper import JITTER, KernelParams, fit_hyperparameters, length_scale_floor
-from server.learning.gpr.layout import OutputLayout
+from server.learning.gpr.model import GprModel
 from server.learning.gpr.space import GOAL_OFFSET_2D
 from server.learning.protocols.beyond import run_active, run_duration_payload
 from server.learning.protocols.expand import run_expand
@@ -71,19 +71,23 @@ def test_hyperparameter_fit_on_learned_reaches_does_not_depend_on_its_start(
     """Without the length-scale floor, starts at l >= 3 ended at l = 0.01 ("all noise"): the
     22.5 degree estimate was then the examples' mean (27.9 mm tracking error, not 0.68 mm)."""
     cmps = [step.cmp for step in expand_report.warm if step.cmp is not None]
-    layout = OutputLayout.of(cmps[0])
+    # The model's own normalisation, so the fit sees exactly what GprModel.fit gives it.
+    model = GprModel.fit(cmps, GOAL_OFFSET_2D)
+    x_mean, x_scale = model.input_normalisation
+    y_mean, y_scale, varying = model.output_normalisation
     C = np.stack([cmp.c for cmp in cmps])
-    Y = np.stack([layout.vector(cmp) for cmp in cmps])
-    Y = Y[:, np.ptp(Y, axis=0) > 1e-9 * np.maximum(1.0, np.abs(Y).max(axis=0))]
-    X = (C - C.mean(axis=0)) / C.std(axis=0)
-    Y = (Y - Y.mean(axis=0)) / Y.std(axis=0)
+    Y = np.stack([model.layout.vector(cmp) for cmp in cmps])
+    X = (C - x_mean) / x_scale
+    Y = (Y[:, varying] - y_mean[varying]) / y_scale[varying]
     floor = length_scale_floor(X)
     assert 0.5 < floor < 0.6  # half of the 45 degree chord, 1.08 in normalised units
-    z = (expand_report.interior.query - C.mean(axis=0)) / C.std(axis=0)
+    z = (expand_report.interior.query - x_mean) / x_scale
     predictions, length_scales = [], []
     for start_l in (0.05, 1.0, 3.0, 5.0, 30.0):
         start = np.log([1.0, start_l, start_l, 1e-4])
-        kernel, _ = fit_hyperparameters(X, Y, n_restarts=0, rng=None, starts=[start])
+        kernel, _ = fit_hyperparameters(
+            X, Y, n_restarts=0, rng=np.random.default_rng(0), starts=[start]
+        )
         gp = GaussianProcessRegressor(kernel=kernel, optimizer=None, alpha=JITTER).fit(X, Y)
         predictions.append(gp.predict(z[None])[0])
         length_scales.append(KernelParams.of(kernel).length_scales)

@@ -53,7 +53,7 @@ def make_kernel(n_dims: int, length_scale_min: float = LENGTH_SCALE_BOUNDS[0]) -
 
 
 def length_scale_floor(X: FloatArray) -> float:
-    """Smallest length scale worth fitting for normalised queries ``X`` Shape (n, K).
+    """Smallest length scale worth fitting for normalised queries ``X`` Shape (n >= 2, K).
 
     Below about half the spacing of the examples, neighbouring examples are uncorrelated and
     the posterior mean is the examples' mean everywhere except on top of them. Maximum
@@ -64,8 +64,7 @@ def length_scale_floor(X: FloatArray) -> float:
     """
     d2 = np.sum((X[:, None, :] - X[None, :, :]) ** 2, axis=-1)
     np.fill_diagonal(d2, np.inf)
-    nearest = np.sqrt(d2.min(axis=1))
-    floor = NEIGHBOUR_SHARE * float(np.median(nearest[np.isfinite(nearest)]))
+    floor = NEIGHBOUR_SHARE * float(np.median(np.sqrt(d2.min(axis=1))))
     return float(np.clip(floor, LENGTH_SCALE_BOUNDS[0], 1.0))
 
 
