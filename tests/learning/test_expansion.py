@@ -1,6 +1,8 @@
-"""Autonomous database expansion (paper §III) and experiment 2, on coman_arm."""
+"""Autonomous database expansion (paper §III) and experiment 2, on coman_arm and iiwa14."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
@@ -14,6 +16,7 @@ from server.learning.protocols.beyond import run_active, run_duration_payload
 from server.learning.protocols.expand import run_expand
 from server.learning.protocols.setup import make_engine, plans_for, reach_dmp
 from server.learning.robots import load_robot
+from tests.utils import iiwa_or_skip
 
 
 @pytest.fixture(scope="module")
@@ -63,6 +66,35 @@ def test_expand_protocol(expand_report) -> None:
     assert np.mean([t[0] for t in data["warm"]["mean_error_m"][1:]]) < np.mean(
         [t[0] for t in data["cold"]["mean_error_m"]]
     )
+
+
+def test_expand_protocol_on_iiwa14_learns_at_least_twice_as_fast() -> None:
+    # The paper's "almost twice as fast" holds on the Menagerie arm: measured 24 cold vs 7
+    # warm iterations (ratio 3.4), the diagonals V-VIII start at 0.4-0.5 mm from 4 examples.
+    data = run_expand(iiwa_or_skip()).to_dict()
+    assert data["ratio"] >= 2.0
+    assert data["interior"]["iterations"] == 0
+    assert data["interior"]["mean_error_m"] < 1e-3
+
+
+def test_coulomb_friction_is_what_limits_generalization_on_coman_arm(coman, expand_report) -> None:
+    # Coulomb friction flips sign with each joint's velocity, so the TP it asks for jumps
+    # between reach directions and interpolates badly. Measured without it: 20 cold vs 12
+    # warm (ratio 1.67), diagonals from 0.4-2.1 mm, against 27 vs 21 (1.29) and 2.7-4.4 mm.
+    def frictionless_spec():
+        spec = coman.spec_factory()
+        for joint in spec.joints:
+            joint.frictionloss = 0.0
+        return spec
+
+    frictionless = run_expand(dataclasses.replace(coman, spec_factory=frictionless_spec))
+    diagonals = slice(4, 8)  # order positions V-VIII, each between two learned neighbours
+    starts = {
+        name: [step.result.trace[0].mean_error_m for step in report.warm[diagonals]]
+        for name, report in (("friction", expand_report), ("frictionless", frictionless))
+    }
+    assert np.mean(starts["frictionless"]) < 0.6 * np.mean(starts["friction"])
+    assert frictionless.ratio > expand_report.ratio + 0.2
 
 
 def test_hyperparameter_fit_on_learned_reaches_does_not_depend_on_its_start(
