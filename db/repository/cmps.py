@@ -169,10 +169,11 @@ def _at_version(session: Session, *, cmp_id: int, expected_version: int) -> CmpR
 def _flush_versioned(session: Session, record: CmpRecord, expected_version: int) -> None:
     """Flush; the mapper's UPDATE ... WHERE version = expected matches no row if another
     transaction committed a change after we read the row."""
+    cmp_id = record.id  # read first: a failed flush expires the record's attributes
     try:
         session.flush()
     except StaleDataError:
-        raise StaleVersionError("cmp", record.id, expected=expected_version, actual=None) from None
+        raise StaleVersionError("cmp", cmp_id, expected=expected_version, actual=None) from None
 
 
 def _check_name(name: str) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any, cast
 
@@ -11,6 +12,10 @@ from sqlalchemy.orm import Session
 from db.base import utcnow
 from db.errors import RecordNotFoundError
 from db.models import JobIterationRecord, JobRecord, JobStatus
+from server.learning.errors import InvalidInputError
+
+#: The scalar columns of an iteration row.
+METRIC_KEYS = ("e_p", "mean_error_m", "max_error_m", "final_error_m", "peak_torque_nm")
 
 TERMINAL = frozenset({JobStatus.SUCCEEDED, JobStatus.FAILED, JobStatus.CANCELLED})
 
@@ -92,6 +97,12 @@ def add_iteration(
     tp_w: Sequence[Sequence[float]] | None,
     trajectory: Mapping[str, Any] | None,
 ) -> JobIterationRecord:
+    """Insert one iteration row. Raises InvalidInputError naming a non-finite value."""
+    for key in METRIC_KEYS:
+        if not math.isfinite(float(metrics[key])):
+            raise InvalidInputError(f"metrics.{key}", f"must be finite, got {metrics[key]!r}")
+    if tp_w is not None and not all(math.isfinite(float(v)) for row in tp_w for v in row):
+        raise InvalidInputError("tp_w", "contains NaN or Inf")
     record = JobIterationRecord(
         job_id=job_id,
         iteration=iteration,

@@ -5,7 +5,6 @@ from __future__ import annotations
 import logging
 import os
 from collections.abc import Callable
-from dataclasses import asdict
 from typing import Any
 
 import numpy as np
@@ -16,6 +15,7 @@ from db.repository.cmp_queries import get_cmp
 from db.repository.cmps import cmp_value, create_cmp, set_learned_state
 from db.repository.jobs import add_result_cmp, claim_job, finish_job, get_job, list_iterations
 from server.jobs.examples import learned_examples
+from server.jobs.gains import gains_record
 from server.jobs.progress import JobCancelledError, Progress
 from server.jobs.spaces import default_expand_space, movement_for, space_for
 from server.learning.cmp import Cmp
@@ -24,8 +24,8 @@ from server.learning.errors import CmpError
 from server.learning.expansion import expand
 from server.learning.gpr.model import GprModel
 from server.learning.learner import IterationLog, LearningConfig, learn
-from server.learning.protocols.setup import learning_gains, make_engine
-from server.learning.robots import Robot, load_robot
+from server.learning.protocols.setup import make_engine
+from server.learning.robots import load_robot
 from server.learning.sim.plan import ExecutionPlan
 from server.learning.tp import TorquePrimitive
 from server.learning.validation import FloatArray
@@ -82,14 +82,6 @@ def _config(params: dict[str, Any], plan: ExecutionPlan, done: int = 0) -> Learn
     mean = DEFAULT_MEAN_ERROR_M if e_c is None else float(e_c) / plan.n_steps
     limit = int(params.get("max_iterations") or DEFAULT_MAX_ITERATIONS)
     return LearningConfig(mean_error_m=mean, max_iterations=max(1, limit - done))
-
-
-def _gains_record(robot: Robot, engine: str) -> dict[str, Any]:
-    """The impedance preset and eq. 13 gains the TP was learned with (numbers only)."""
-    return {
-        **asdict(robot.gains["low"]),
-        **{f"learning_{k}": v for k, v in asdict(learning_gains(robot, engine)).items()},
-    }
 
 
 def _last_tp(db: Database, job_id: int, query_index: int) -> TorquePrimitive | None:
@@ -170,7 +162,7 @@ def _learn_job(
             cmp_id=cmp_id,
             expected_version=current.version,
             tp=result.tp,
-            gains=_gains_record(robot, engine_kind),
+            gains=gains_record(robot, engine_kind),
             e_p=result.final.e_p,
             mean_error_m=result.final.mean_error_m,
             status=CmpStatus.LEARNED,
@@ -231,7 +223,7 @@ def _expand_job(
                 query_space=space.name,
                 provenance=provenance,
                 status=CmpStatus.LEARNED,
-                gains=_gains_record(robot, engine_kind),
+                gains=gains_record(robot, engine_kind),
                 e_p=result.final.e_p,
                 mean_error_m=result.final.mean_error_m,
                 source_job_id=job_id,

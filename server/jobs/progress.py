@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -11,6 +12,8 @@ from db.engine import Database
 from db.repository.jobs import add_iteration, count_iterations, is_cancel_requested
 from server.learning.learner import IterationLog
 from server.learning.sim.plan import ExecutionPlan
+
+logger = logging.getLogger(__name__)
 
 
 class JobCancelledError(Exception):
@@ -56,6 +59,12 @@ class Progress:
             "final_error_m": log.final_error_m,
             "peak_torque_nm": float(np.max(log.peak_torque_nm)),
         }
+        if not (log.is_finite() and np.all(np.isfinite(tp.w))):
+            # A diverged simulation: nothing of it may reach the database. The learner stops
+            # this query here and its stop reason becomes the job's failure reason.
+            logger.warning("job %s: iteration %s not stored (non-finite)", self.job_id, log.index)
+            self.check()
+            return
         with self.database.transaction() as session:
             add_iteration(
                 session,

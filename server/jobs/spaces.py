@@ -34,16 +34,42 @@ def default_expand_space(dim: int) -> QuerySpace:
     raise InvalidInputError("queries", f"an expand query has 2, 3 or 4 values, got {dim}")
 
 
-def movement_for(robot: Robot, space: QuerySpace, c: FloatArray) -> tuple[Dmp, float]:
-    """(DMP, payload [kg]) of query ``c``: a minimum-jerk reach from home by the offset."""
+#: Bounds of what an expand job can turn into a movement; the request is refused outside.
+#: 2 m is beyond the reach of every arm in the catalogue (the iiwa's is 0.82 m from its
+#: shoulder); the durations and payloads bracket the protocols' 0.8-1.2 s and 0-1 kg widely.
+MAX_GOAL_OFFSET_M = 2.0
+DURATION_RANGE_S = (0.1, 60.0)
+MAX_PAYLOAD_KG = 50.0
+
+
+def check_expand_query(space: QuerySpace, c: FloatArray, field: str = "query") -> None:
+    """Raise InvalidInputError naming ``field`` unless ``c`` is a movement expand can run."""
     if space.name not in EXPANDABLE:
         raise InvalidInputError("query_space", f"expand knows {EXPANDABLE}, not {space.name!r}")
+    offset_m = float(np.linalg.norm(c[: 3 if space.name == "goal_offset" else 2]))
+    if offset_m > MAX_GOAL_OFFSET_M:
+        raise InvalidInputError(
+            field, f"goal offset {offset_m:.3g} m is beyond {MAX_GOAL_OFFSET_M:g} m"
+        )
+    if space.name == "goal_duration_payload":
+        duration, payload = float(c[2]), float(c[3])
+        lo, hi = DURATION_RANGE_S
+        if not lo <= duration <= hi:
+            raise InvalidInputError(
+                field, f"duration must lie in [{lo:g}, {hi:g}] s, got {duration:g}"
+            )
+        if not 0.0 <= payload <= MAX_PAYLOAD_KG:
+            raise InvalidInputError(
+                field, f"payload must lie in [0, {MAX_PAYLOAD_KG:g}] kg, got {payload:g}"
+            )
+
+
+def movement_for(robot: Robot, space: QuerySpace, c: FloatArray) -> tuple[Dmp, float]:
+    """(DMP, payload [kg]) of query ``c``: a minimum-jerk reach from home by the offset."""
+    check_expand_query(space, c, "queries")
     offset = np.zeros(3)
     if space.name == "goal_offset":
         offset[: c.size] = c
         return reach_dmp(robot, offset, REACH_DURATION_S), 0.0
     offset[:2] = c[:2]
-    duration, payload = float(c[2]), float(c[3])
-    if duration <= 0.0 or payload < 0.0:
-        raise InvalidInputError("queries", "duration must be > 0 s and payload >= 0 kg")
-    return reach_dmp(robot, offset, duration), payload
+    return reach_dmp(robot, offset, float(c[2])), float(c[3])

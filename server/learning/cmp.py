@@ -11,7 +11,11 @@ import numpy as np
 from server.learning.dmp import Dmp
 from server.learning.errors import InvalidInputError
 from server.learning.tp import TorquePrimitive
-from server.learning.validation import FloatArray, finite_array
+from server.learning.validation import FloatArray, bounded_array
+
+#: Query values beyond this (in their dimension's unit) are refused: the GPR normalises by
+#: the examples' mean and std, and sums near 1e308 overflow to Inf.
+MAX_ABS_QUERY = 1e6
 
 
 @dataclass(frozen=True)
@@ -28,7 +32,7 @@ class Cmp:
             raise InvalidInputError("dmp", "must be a Dmp")
         if self.tp is not None and not isinstance(self.tp, TorquePrimitive):
             raise InvalidInputError("tp", "must be a TorquePrimitive or None")
-        object.__setattr__(self, "c", finite_array("c", self.c, (None,)))
+        object.__setattr__(self, "c", bounded_array("c", self.c, (None,), MAX_ABS_QUERY, ""))
         object.__setattr__(self, "metadata", dict(self.metadata))
 
     def to_dict(self) -> dict[str, Any]:

@@ -25,7 +25,14 @@ from numpy.typing import ArrayLike
 from server.learning.basis import RbfBasis
 from server.learning.errors import InvalidInputError
 from server.learning.phase import DmpPhase
-from server.learning.validation import FloatArray, finite_array, increasing_times, positive
+from server.learning.validation import (
+    FloatArray,
+    bounded_array,
+    finite_array,
+    in_range,
+    increasing_times,
+    positive,
+)
 
 ALPHA_Z = 48.0
 BETA_Z = ALPHA_Z / 4.0
@@ -33,6 +40,15 @@ ALPHA_X = 3.0
 #: Ridge term relative to the mean diagonal of the normal equations: keeps rarely excited
 #: bases bounded without visibly biasing the fit.
 RIDGE_RELATIVE = 1e-8
+#: Limits on stored DMPs, far beyond any reach (robots of the catalogue span < 1.5 m, their
+#: forcing weights stay < 1e3): only there so eq. 2-4 can never overflow to Inf or NaN.
+MAX_ABS_POSITION_M = 100.0
+MAX_ABS_FORCING_W = 1e9
+DURATION_RANGE_S = (1e-3, 1e4)
+MAX_GAIN = 1e4  # alpha_z, beta_z
+#: x(tau) = exp(-alpha_x): past ~50 the basis centres of eq. 6 crowd below 1e-22 and their
+#: widths 1 / spacing^2 overflow (1 to 8 is usual).
+MAX_ALPHA_X = 50.0
 
 
 @dataclass(frozen=True)
@@ -59,15 +75,21 @@ class Dmp:
     alpha_x: float = ALPHA_X
 
     def __post_init__(self) -> None:
-        w = finite_array("dmp.w", self.w, (None, None))
+        w = bounded_array("dmp.w", self.w, (None, None), MAX_ABS_FORCING_W, "m")
         n_dof, n_basis = w.shape
         if n_dof < 1 or n_basis < 2:
             raise InvalidInputError("dmp.w", f"needs >= 1 DOF and >= 2 bases, got {w.shape}")
         object.__setattr__(self, "w", w)
-        object.__setattr__(self, "y0", finite_array("dmp.y0", self.y0, (n_dof,)))
-        object.__setattr__(self, "g", finite_array("dmp.g", self.g, (n_dof,)))
-        for name in ("tau_s", "alpha_z", "beta_z", "alpha_x"):
-            object.__setattr__(self, name, positive(f"dmp.{name}", getattr(self, name)))
+        for name in ("y0", "g"):
+            value = bounded_array(
+                f"dmp.{name}", getattr(self, name), (n_dof,), MAX_ABS_POSITION_M, "m"
+            )
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "tau_s", in_range("dmp.tau_s", self.tau_s, *DURATION_RANGE_S, "s"))
+        for name, limit in (("alpha_z", MAX_GAIN), ("beta_z", MAX_GAIN), ("alpha_x", MAX_ALPHA_X)):
+            object.__setattr__(
+                self, name, in_range(f"dmp.{name}", getattr(self, name), 0.0, limit, "")
+            )
 
     @property
     def n_dof(self) -> int:
@@ -103,7 +125,7 @@ class Dmp:
         ends), applied twice.
         """
         t = increasing_times("times", times_s)
-        y = finite_array("positions", positions, (t.size, None))
+        y = bounded_array("positions", positions, (t.size, None), MAX_ABS_POSITION_M, "m")
         basis = RbfBasis(int(n_basis), alpha_x)  # validates n_basis
         if t.size < basis.n_basis:
             raise InvalidInputError(
@@ -111,7 +133,7 @@ class Dmp:
             )
         beta = alpha_z / 4.0 if beta_z is None else beta_z
         t = t - t[0]
-        tau = positive("times (duration)", float(t[-1]))
+        tau = in_range("times", float(t[-1]), *DURATION_RANGE_S, "s (the duration)")
         y_dot = np.gradient(y, t, axis=0, edge_order=2)
         y_ddot = np.gradient(y_dot, t, axis=0, edge_order=2)
         y0, g = y[0], y[-1]
@@ -122,6 +144,12 @@ class Dmp:
         gram = A.T @ A
         ridge = RIDGE_RELATIVE * np.trace(gram) / basis.n_basis
         w = np.linalg.solve(gram + ridge * np.eye(basis.n_basis), A.T @ f_target).T
+        if not np.all(np.abs(w) <= MAX_ABS_FORCING_W):  # also catches NaN
+            raise InvalidInputError(
+                "positions",
+                f"fits forcing weights beyond +-{MAX_ABS_FORCING_W:g} m: accelerations far "
+                "too large for the duration",
+            )
         return cls(w=w, y0=y0, g=g, tau_s=tau, alpha_z=alpha_z, beta_z=beta, alpha_x=alpha_x)
 
     def forcing(self, x: ArrayLike) -> FloatArray:

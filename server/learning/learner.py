@@ -71,6 +71,12 @@ class IterationLog:
     #: stopped here (met e_c or diverged). Filled for the iteration callback.
     tp_next: TorquePrimitive | None = None
 
+    def is_finite(self) -> bool:
+        """Whether every metric and sampled array is finite (False after a divergence)."""
+        scalars = (self.e_p, self.mean_error_m, self.max_error_m, self.final_error_m)
+        arrays = (self.peak_torque_nm, self.path_m, self.qpos)
+        return bool(np.all(np.isfinite(scalars)) and all(np.all(np.isfinite(a)) for a in arrays))
+
 
 @dataclass(frozen=True)
 class LearningResult:

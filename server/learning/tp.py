@@ -12,9 +12,12 @@ from numpy.typing import ArrayLike
 from server.learning.basis import RbfBasis
 from server.learning.errors import InvalidInputError
 from server.learning.phase import TorquePhase
-from server.learning.validation import FloatArray, finite_array, positive
+from server.learning.validation import FloatArray, bounded_array, positive
 
 ALPHA_S = 3.0
+#: Far beyond any motor of the catalogue (the iiwa's largest limit is 320 N m): the bound
+#: only keeps stored weights from overflowing when squared or summed.
+MAX_ABS_W_NM = 1e6
 
 
 @dataclass(frozen=True)
@@ -30,7 +33,7 @@ class TorquePrimitive:
     alpha_s: float = ALPHA_S
 
     def __post_init__(self) -> None:
-        w = finite_array("tp.w", self.w, (None, None))
+        w = bounded_array("tp.w", self.w, (None, None), MAX_ABS_W_NM, "N m")
         if w.shape[0] < 1 or w.shape[1] < 2:
             raise InvalidInputError("tp.w", f"needs >= 1 joint and >= 2 bases, got {w.shape}")
         object.__setattr__(self, "w", w)
@@ -81,3 +84,23 @@ class TorquePrimitive:
             return cls(w=data["w"], tau_s=data["tau_s"], alpha_s=data["alpha_s"])
         except KeyError as exc:
             raise InvalidInputError(f"tp.{exc.args[0]}", "missing") from None
+
+
+def check_within_limits(
+    tp: TorquePrimitive, limit_nm: ArrayLike, factor: float, field: str = "tp.w"
+) -> None:
+    """Raise unless every joint's weights stay within ``factor`` x its motor limit [N m].
+
+    Eq. 8 is a normalised mixture, so tau_f never exceeds the largest |w| of a joint; a TP
+    far beyond what the motor can give was not learned on this robot.
+    """
+    limits = np.asarray(limit_nm, dtype=np.float64)
+    peaks = np.abs(tp.w).max(axis=1)
+    over = np.flatnonzero(peaks > factor * limits)
+    if over.size:
+        j = int(over[0])
+        raise InvalidInputError(
+            field,
+            f"joint {j} weights reach {peaks[j]:.3g} N m, over {factor:g}x its motor limit "
+            f"of {limits[j]:g} N m",
+        )

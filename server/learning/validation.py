@@ -29,6 +29,30 @@ def finite_array(field: str, value: ArrayLike, shape: Sequence[int | None]) -> F
     return array
 
 
+def bounded_array(
+    field: str, value: ArrayLike, shape: Sequence[int | None], max_abs: float, unit: str
+) -> FloatArray:
+    """``finite_array`` whose entries also lie within +-``max_abs`` [``unit``].
+
+    The bounds sit far beyond any physical value and only keep arithmetic on stored values
+    (squares, sums, normalisation) from overflowing to Inf and then NaN.
+    """
+    array = finite_array(field, value, shape)
+    if array.size and float(np.abs(array).max()) > max_abs:
+        in_unit = f" {unit}" if unit else ""
+        raise InvalidInputError(field, f"has a value beyond +-{max_abs:g}{in_unit}")
+    return array
+
+
+def in_range(field: str, value: float, lo: float, hi: float, unit: str) -> float:
+    """Return ``value`` as a float, requiring lo < value <= hi [``unit``]."""
+    number = float(value)
+    if not np.isfinite(number) or not lo < number <= hi:
+        in_unit = f" {unit}" if unit else ""
+        raise InvalidInputError(field, f"must lie in ({lo:g}, {hi:g}]{in_unit}, got {value!r}")
+    return number
+
+
 def positive(field: str, value: float) -> float:
     """Return ``value`` as a float, requiring a finite value > 0."""
     number = float(value)

@@ -7,6 +7,7 @@ from fastapi.testclient import TestClient
 
 from db.engine import Database
 from db.repository import cmps as repo
+from server.api.schemas.cmps import MAX_SAMPLES
 from tests.utils import cmp_create_body
 
 CMPS = "/api/v1/cmps"
@@ -100,12 +101,15 @@ def test_trajectory_limits(api: TestClient) -> None:
     cmp = _create(api)
     too_fine = api.get(f"{CMPS}/{cmp['id']}/trajectory", params={"dt": 1e-6})
     assert too_fine.status_code == 422
-    assert too_fine.json()["errors"][0] == {
-        "field": "dt",
-        "pointer": "/dt",
-        "detail": too_fine.json()["errors"][0]["detail"],
-        "location": "query",
-    }
+    # tau / dt = 1e6 samples: refused by the sample cap, not by dt's own bounds (0, 1].
+    assert too_fine.json()["errors"] == [
+        {
+            "field": "dt",
+            "pointer": "/dt",
+            "detail": f"gives more than {MAX_SAMPLES} samples for tau",
+            "location": "query",
+        }
+    ]
     for dt in ("0", "-1", "nan", "inf"):
         assert api.get(f"{CMPS}/{cmp['id']}/trajectory", params={"dt": dt}).status_code == 422
     assert api.get(f"{CMPS}/999999/trajectory").status_code == 404

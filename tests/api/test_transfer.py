@@ -22,7 +22,8 @@ def _learned_cmp(api: TestClient, database: Database) -> int:
     body = cmp_create_body(metadata={"note": "ü ✓", "n": [1, 2]})
     cmp_id = api.post(CMPS, json=body).json()["id"]
     rng = np.random.default_rng(7)
-    w = rng.normal(size=(4, 12)) * 10.0 ** rng.integers(-30, 30, size=(4, 12))
+    # Magnitudes from 1e-30 up to ~30 N m: an import refuses > 10x a motor's limit.
+    w = rng.normal(size=(4, 12)) * 10.0 ** rng.integers(-30, 2, size=(4, 12))
     w[0, :5] = [0.1, 1.0 / 3.0, 5e-324, -0.0, math.pi]  # decimal-unfriendly values
     with database.transaction() as session:
         repo.set_learned_state(

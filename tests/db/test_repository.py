@@ -26,8 +26,9 @@ DOF = 4
 
 def _cmp(seed: int, query=(0.1, 0.0), *, with_tp: bool = False) -> Cmp:
     rng = np.random.default_rng(seed)
-    # Awkward float64 values: subnormal, 1/3, 0.1 and wide exponents must survive exactly.
-    w = rng.normal(size=(3, 10)) * 10.0 ** rng.integers(-200, 200, size=(3, 10))
+    # Awkward float64 values: subnormal, 1/3, 0.1 and wide exponents must survive exactly
+    # (up to 1e8: a DMP refuses forcing weights beyond 1e9).
+    w = rng.normal(size=(3, 10)) * 10.0 ** rng.integers(-200, 8, size=(3, 10))
     w[0, :4] = [5e-324, 1.0 / 3.0, 0.1, -0.0]
     dmp = Dmp(w=w, y0=rng.normal(size=3), g=rng.normal(size=3), tau_s=1.0 + rng.random())
     tp = TorquePrimitive(w=rng.normal(size=(DOF, 8)), tau_s=dmp.tau_s) if with_tp else None
@@ -151,22 +152,51 @@ def test_update_checks_version_and_increments_it(database: Database) -> None:
 
 
 def test_concurrent_update_of_one_version_lets_only_one_win(database: Database) -> None:
+    # Both sessions hold the row at version 1; the first commits version 2. The second
+    # still holds version 1 in memory, so the pre-check passes and its flush issues
+    # UPDATE ... WHERE version = 1, which matches no row: the mapper's StaleDataError,
+    # reported as StaleVersionError with actual=None (the pre-check would report 2).
     cmp_id = _create(database, _cmp(1))
-    # Both read version 1; the first commits; the second's UPDATE ... WHERE version = 1
-    # matches no row. Sequential sessions on one thread reproduce the interleaving.
     first, second = database.read(), database.read()
     try:
         stale = queries.get_cmp(second, cmp_id=cmp_id)
-        assert stale.version == 1
+        second.commit()  # end the read transaction; expire_on_commit=False keeps version 1
         repo.update_cmp(first, cmp_id=cmp_id, expected_version=1, name="first")
         first.commit()
-        second.rollback()  # drop the old snapshot, keep the loaded (stale) object
-        stale.name = "second"
-        with pytest.raises(StaleVersionError):
-            repo.update_cmp(second, cmp_id=cmp_id, expected_version=1, metadata={"a": 1})
+        assert stale.version == 1  # the identity map still holds the stale row
+        with pytest.raises(StaleVersionError) as error:
+            repo.update_cmp(second, cmp_id=cmp_id, expected_version=1, name="second")
+        assert (error.value.expected, error.value.actual) == (1, None)
+        second.rollback()
     finally:
         first.close()
         second.close()
+    with database.read() as session:
+        record = queries.get_cmp(session, cmp_id=cmp_id)
+        assert (record.name, record.version) == ("first", 2)
+
+
+def test_a_session_that_rereads_the_row_is_refused_by_the_version_check(
+    database: Database,
+) -> None:
+    # The same interleaving, but the second session's rollback expires its copy, so it
+    # reloads version 2 and the pre-check refuses before any UPDATE is issued.
+    cmp_id = _create(database, _cmp(1))
+    first, second = database.read(), database.read()
+    try:
+        assert queries.get_cmp(second, cmp_id=cmp_id).version == 1
+        repo.update_cmp(first, cmp_id=cmp_id, expected_version=1, name="first")
+        first.commit()
+        second.rollback()  # expires the loaded object: the next access re-reads the row
+        with pytest.raises(StaleVersionError) as error:
+            repo.update_cmp(second, cmp_id=cmp_id, expected_version=1, name="second")
+        assert (error.value.expected, error.value.actual) == (1, 2)
+    finally:
+        first.close()
+        second.close()
+    with database.read() as session:
+        record = queries.get_cmp(session, cmp_id=cmp_id)
+        assert (record.name, record.version) == ("first", 2)
 
 
 def test_learned_state_is_stored_with_its_errors(database: Database) -> None:

@@ -103,16 +103,26 @@ def test_home_reaches_are_feasible_away_from_limits(robot: Robot) -> None:
         assert result.joint_margins_rad(robot.model).min() > 0.3  # rad, ~17 deg
 
 
+#: Per robot: (largest |tau| / torque limit, smallest joint-limit margin [rad]) allowed on a
+#: zero-TP reach. coman_arm: its GAINS docstring (measured peak 7.3 %, margin 0.338 rad);
+#: iiwa14 (not in its docstring): measured peak 22.2 %, margin 0.377 rad on the two reaches.
+REACH_BOUNDS = {"coman_arm": (0.08, 0.3), "iiwa14": (0.25, 0.3)}
+
+
 def _reach_stats(robot: Robot, gains: ImpedanceGains, offset: np.ndarray) -> tuple[float, float]:
     run = simulate_reach(robot, gains, offset)
+    peak_max, margin_min_rad = REACH_BOUNDS[robot.name]
     lo, hi = robot.model.jnt_range.T
-    margin = np.minimum(run["qpos"] - lo, hi - run["qpos"]).min()
-    assert margin > 0.05  # rad: no joint-limit hit
-    assert not any(robot.is_saturated(tau) for tau in run["tau_nm"])
+    margin_rad = np.minimum(run["qpos"] - lo, hi - run["qpos"]).min()
+    assert margin_rad > margin_min_rad, f"{margin_rad:.3f} rad from a joint limit"
+    peak = (np.abs(run["tau_nm"]) / robot.torque_limit_nm).max()
+    assert peak < peak_max, f"peak torque {peak:.1%} of the limit"
     return float(run["errors_m"].mean()), float(run["errors_m"].max())
 
 
 def test_coman_presets_on_all_eight_reaches() -> None:
+    """The GAINS docstring's figures: low misses by >= 1 cm mean, stiff by a few mm; neither
+    exceeds 8 % of a motor's limit or comes within 0.3 rad of a joint limit."""
     robot = load_robot("coman_arm")
     for offset in reach_offsets_m(8, REACH_RADIUS_M):
         low_mean_m, _ = _reach_stats(robot, robot.gains["low"], offset)

@@ -36,7 +36,13 @@ def test_poll_draws_the_newest_iteration_and_its_charts(view, learned):
     last = result.trace[-1]
     assert view.controls.job.value == "job-1"
     assert view.controls.iteration.value == last.index  # following live
-    assert "succeeded" in view.controls.status.content or "failed" in view.controls.status.content
+    # Deterministic: this 4-iteration run meets e_c = 1.0 (1 mm mean) at its last iteration,
+    # e_p = 16.0, 4.42, 1.15, 0.50, so the job ends "succeeded" after 4 iterations.
+    assert result.converged and len(result.trace) == 4
+    assert (
+        view.controls.status.content
+        == "**job-1** · robot `coman_arm` · **succeeded** · 4 iteration(s) done"
+    )
     x, e_p = view.error_plot.handle.data
     assert np.array_equal(x, [log.index for log in result.trace])
     assert np.allclose(e_p, [log.e_p for log in result.trace], rtol=1e-12)

@@ -23,7 +23,7 @@ from server.api.schemas.cmps import (
     CmpUpdate,
     TrajectoryPublic,
 )
-from server.api.schemas.common import problem_responses
+from server.api.schemas.common import MAX_ROW_ID, RowId, problem_responses
 from server.learning.cmp import Cmp
 from server.learning.dmp import Dmp
 
@@ -66,7 +66,7 @@ def list_cmps(
     status: CmpStatusName | None = None,
     query_space: str | None = None,
     limit: Annotated[int, Query(ge=1, le=MAX_PAGE)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_ROW_ID)] = 0,
 ) -> Response:
     """One page of CMPs (full records) ordered by id; ``count`` covers all pages."""
     if robot is not None and robot not in catalog.names():
@@ -90,7 +90,7 @@ def list_cmps(
 
 
 @router.get("/{cmp_id}", response_model=CmpPublic, responses=problem_responses(404))
-def get_cmp(cmp_id: int, database: DatabaseDep, cache: CacheDep) -> Response:
+def get_cmp(cmp_id: RowId, database: DatabaseDep, cache: CacheDep) -> Response:
     # The hot path: one integer from the database over a plain connection (no ORM session),
     # the body from memory (see api.cache).
     with database.engine.connect() as connection:
@@ -109,7 +109,7 @@ def _cache_public(cache: PublicJsonCache, record: CmpRecord) -> bytes:
 
 
 @router.patch("/{cmp_id}", responses=problem_responses(404, 409, 422))
-def update_cmp(cmp_id: int, body: CmpUpdate, session: SessionDep) -> CmpPublic:
+def update_cmp(cmp_id: RowId, body: CmpUpdate, session: SessionDep) -> CmpPublic:
     """Rename or replace the metadata; 409 when ``version`` is not the current one."""
     record = repo.update_cmp(
         session,
@@ -124,9 +124,11 @@ def update_cmp(cmp_id: int, body: CmpUpdate, session: SessionDep) -> CmpPublic:
 
 @router.delete("/{cmp_id}", status_code=204, responses=problem_responses(404, 409))
 def delete_cmp(
-    cmp_id: int,
+    cmp_id: RowId,
     session: SessionDep,
-    version: Annotated[int | None, Query(ge=1, description="delete only at this version")] = None,
+    version: Annotated[
+        int | None, Query(ge=1, le=MAX_ROW_ID, description="delete only at this version")
+    ] = None,
 ) -> Response:
     repo.delete_cmp(session, cmp_id=cmp_id, expected_version=version)
     session.commit()
@@ -135,7 +137,7 @@ def delete_cmp(
 
 @router.get("/{cmp_id}/trajectory", responses=problem_responses(404, 422))
 def get_trajectory(
-    cmp_id: int,
+    cmp_id: RowId,
     session: ReadSessionDep,
     dt: Annotated[float, Query(gt=0.0, le=1.0, description="sample period [s]")] = 0.01,
 ) -> TrajectoryPublic:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Annotated
 
-import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import StreamingResponse
 from sqlalchemy.orm import Session
@@ -14,7 +13,7 @@ from db.repository import jobs as repo
 from db.repository.cmp_queries import get_cmp
 from server.api.deps import CatalogDep, DatabaseDep, ReadSessionDep, SessionDep
 from server.api.events import job_events
-from server.api.schemas.common import problem_responses
+from server.api.schemas.common import MAX_ROW_ID, RowId, problem_responses
 from server.api.schemas.jobs import (
     ExpandJobCreate,
     JobAccepted,
@@ -26,7 +25,7 @@ from server.api.schemas.jobs import (
     JobStatusName,
 )
 from server.jobs.examples import learned_examples
-from server.jobs.spaces import default_expand_space, space_for
+from server.jobs.spaces import check_expand_query, default_expand_space, space_for
 from server.learning.errors import InvalidInputError
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
@@ -66,9 +65,10 @@ def create_job(
         dims = {len(q) for q in body.queries}
         if len(dims) != 1:
             raise InvalidInputError("queries", "all queries need the same dimension")
-        default_expand_space(dims.pop())  # validates the dimension
-        if not np.all(np.isfinite(np.asarray(body.queries))):
-            raise InvalidInputError("queries", "contains NaN or Inf")
+        space = default_expand_space(dims.pop())  # validates the dimension
+        for i, query in enumerate(body.queries):  # refused now, not when the job runs
+            field = f"queries.{i}"
+            check_expand_query(space, space.validate_query(query, field), field)
         params["robot"] = robot.name
     else:
         cmp = get_cmp(session, cmp_id=body.cmp_id)
@@ -102,7 +102,7 @@ def list_jobs(
     session: ReadSessionDep,
     status: JobStatusName | None = None,
     limit: Annotated[int, Query(ge=1, le=MAX_PAGE)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_ROW_ID)] = 0,
 ) -> JobsPublic:
     records, count = repo.list_jobs(
         session, status=None if status is None else JobStatus(status), limit=limit, offset=offset
@@ -112,17 +112,17 @@ def list_jobs(
 
 
 @router.get("/{job_id}", responses=problem_responses(404))
-def read_job(job_id: int, session: ReadSessionDep) -> JobPublic:
+def read_job(job_id: RowId, session: ReadSessionDep) -> JobPublic:
     record = repo.get_job(session, job_id=job_id)
     return _public(record, repo.e_p_series(session, job_id=job_id))
 
 
 @router.get("/{job_id}/iterations", responses=problem_responses(404))
 def read_iterations(
-    job_id: int,
+    job_id: RowId,
     session: ReadSessionDep,
     limit: Annotated[int, Query(ge=1, le=MAX_PAGE)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_ROW_ID)] = 0,
 ) -> JobIterationsPublic:
     repo.get_job(session, job_id=job_id)  # 404 for unknown jobs
     rows = repo.list_iterations(session, job_id=job_id, limit=limit, offset=offset)
@@ -145,7 +145,7 @@ def read_iterations(
 
 
 @router.post("/{job_id}/cancel", status_code=202, responses=problem_responses(404, 409))
-def cancel_job(job_id: int, request: Request, session: SessionDep) -> JobAccepted:
+def cancel_job(job_id: RowId, request: Request, session: SessionDep) -> JobAccepted:
     """Queued jobs are cancelled at once, running ones within one iteration."""
     try:
         record = repo.request_cancel(session, job_id=job_id)
@@ -162,7 +162,7 @@ def cancel_job(job_id: int, request: Request, session: SessionDep) -> JobAccepte
 
 
 @router.post("/{job_id}/resume", status_code=202, responses=problem_responses(404, 409))
-def resume_job(job_id: int, request: Request, session: SessionDep) -> JobAccepted:
+def resume_job(job_id: RowId, request: Request, session: SessionDep) -> JobAccepted:
     """Continue an interrupted job from its last persisted TP."""
     try:
         record = repo.requeue(session, job_id=job_id)
@@ -174,7 +174,7 @@ def resume_job(job_id: int, request: Request, session: SessionDep) -> JobAccepte
 
 
 @router.get("/{job_id}/events", responses=problem_responses(404))
-def stream_events(job_id: int, request: Request, session: ReadSessionDep) -> StreamingResponse:
+def stream_events(job_id: RowId, request: Request, session: ReadSessionDep) -> StreamingResponse:
     """Server-Sent Events: ``iteration`` per execution, ``status`` per status change.
 
     Event ids are ``<iterations sent>.<statuses sent>``; reconnect with ``Last-Event-ID``

@@ -12,9 +12,14 @@ from server.api.convert import cmp_export, cmp_public
 from server.api.deps import CatalogDep, ReadSessionDep, SessionDep
 from server.api.errors import fields_renamed
 from server.api.schemas.cmps import CmpPublic
-from server.api.schemas.common import problem_responses
+from server.api.schemas.common import RowId, problem_responses
 from server.api.schemas.transfer import CmpExport
+from server.jobs.gains import check_gains_record
 from server.learning.cmp import Cmp
+from server.learning.tp import check_within_limits
+
+#: An imported TP may ask up to this multiple of a motor's limit (learning stops at 1.5x).
+IMPORT_TP_LIMIT_FACTOR = 10.0
 
 router = APIRouter(prefix="/cmps", tags=["cmps"])
 
@@ -29,6 +34,11 @@ def import_cmp(
     document["c"] = body.query
     with fields_renamed({"c": "query"}):
         cmp = Cmp.from_dict(document)
+    if cmp.tp is not None and cmp.tp.n_joints == robot.dof:  # create_cmp names a wrong shape
+        limit_nm = catalog.registry.load_robot(robot.name).torque_limit_nm
+        check_within_limits(cmp.tp, limit_nm, IMPORT_TP_LIMIT_FACTOR)
+    if body.gains is not None:
+        check_gains_record(body.gains)
     ensure_robot(session, name=robot.name, dof=robot.dof, joint_names=robot.joint_names)
     record = repo.create_cmp(
         session,
@@ -48,6 +58,6 @@ def import_cmp(
 
 
 @router.get("/{cmp_id}/export", responses=problem_responses(404))
-def export_cmp(cmp_id: int, session: ReadSessionDep, response: Response) -> CmpExport:
+def export_cmp(cmp_id: RowId, session: ReadSessionDep, response: Response) -> CmpExport:
     response.headers["Content-Disposition"] = f'attachment; filename="cmp-{cmp_id}.json"'
     return cmp_export(queries.get_cmp(session, cmp_id=cmp_id))

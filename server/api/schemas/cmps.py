@@ -8,7 +8,7 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field
 from pydantic.json_schema import JsonDict
 
-from server.api.schemas.common import STRICT_INPUT, Matrix, Metadata, Vector
+from server.api.schemas.common import MAX_ROW_ID, STRICT_INPUT, Matrix, Metadata, Vector
 
 CmpStatusName = Literal["untrained", "learned"]
 ProvenanceName = Literal["zero", "generalized", "learned_from_generalized", "imported"]
@@ -111,7 +111,9 @@ class CmpUpdate(BaseModel):
 
     name: str | None = Field(None, min_length=1, max_length=200)
     metadata: Metadata | None = None
-    version: int = Field(ge=1, description="the version the change is based on (409 if stale)")
+    version: int = Field(
+        ge=1, le=MAX_ROW_ID, description="the version the change is based on (409 if stale)"
+    )
 
 
 class CmpPublic(BaseModel):

@@ -7,7 +7,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from server.api.schemas.common import STRICT_INPUT, Matrix
+from server.api.schemas.common import MAX_ROW_ID, STRICT_INPUT, Matrix
 
 JobStatusName = Literal["queued", "running", "succeeded", "failed", "cancelled", "interrupted"]
 EngineName = Literal["batched", "online"]
@@ -29,7 +29,7 @@ class LearnJobCreate(BaseModel):
     )
 
     type: Literal["learn"]
-    cmp_id: int
+    cmp_id: int = Field(ge=1, le=MAX_ROW_ID)
     init: Literal["zero", "generalized", "current"] = "zero"
     e_c: EC = None
     max_iterations: MaxIterations = None

@@ -16,8 +16,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from server.learning.cmp import MAX_ABS_QUERY
 from server.learning.errors import InvalidInputError
-from server.learning.validation import FloatArray, finite_array
+from server.learning.validation import FloatArray, bounded_array
 
 #: Metadata key under which a CMP names its query space.
 QUERY_SPACE_KEY = "query_space"
@@ -49,8 +50,8 @@ class QuerySpace:
         return len(self.dims)
 
     def validate_query(self, query: ArrayLike, field: str = "query") -> FloatArray:
-        """``query`` as a finite array. Shape (n_dims,)."""
-        return finite_array(field, query, (self.n_dims,))
+        """``query`` as a finite array within +-MAX_ABS_QUERY. Shape (n_dims,)."""
+        return bounded_array(field, query, (self.n_dims,), MAX_ABS_QUERY, "")
 
     def check_recorded(self, metadata: Mapping[str, Any], field: str) -> None:
         """Raise if ``metadata`` records a query space other than this one."""
@@ -97,4 +98,4 @@ def query_matrix(queries: ArrayLike, space: QuerySpace, field: str = "queries") 
         raise InvalidInputError(field, f"not a numeric array ({exc})") from None
     if array.ndim == 1 and space.n_dims == 1:
         array = array[:, None]
-    return finite_array(field, array, (None, space.n_dims))
+    return bounded_array(field, array, (None, space.n_dims), MAX_ABS_QUERY, "")
