@@ -6,7 +6,9 @@ LiveView polls, while the view replays poses and one raw websocket client (no br
 receives and discards every message viser sends. Rounds alternate so drift hits both arms.
 
 Keys: ``viewer_slowdown`` = median t_with / median t_without - 1; ``viewer_pose_hz`` pose
-updates per second sent while learning; ``viewer_learn_s`` / ``viewer_learn_with_s``.
+updates per second sent while learning, from the view's first drawn movement on (it runs at
+``LiveView.pose_hz`` = 40 when nothing holds it back); ``viewer_learn_s`` and
+``viewer_learn_with_s``, the two medians [s].
 """
 
 from __future__ import annotations
@@ -72,6 +74,7 @@ def run() -> dict[str, float]:
         return time.perf_counter() - started
 
     learn_once(False)  # warm caches (model compile, basis tables) outside the timing
+    learn_once(True)  # one job in the provider, so each round's view has something to play
     without, with_view = [], []
     pose_updates, pose_time_s = 0, 0.0
     for _ in range(ROUNDS):
@@ -82,6 +85,12 @@ def run() -> dict[str, float]:
         client = threading.Thread(target=_drain, args=(url, stop), daemon=True)
         client.start()
         try:
+            # The window opens once the view plays a movement: its first poll and redraw
+            # (up to 1 / poll_hz = 0.2 s) are start-up, and no pose is sent before them.
+            # Counted from view.start(), they cut the figure to 28-30 Hz of the view's 40 Hz.
+            opened = time.monotonic()
+            while view.playback is None and time.monotonic() - opened < 10.0:
+                time.sleep(0.005)
             n0, t0 = view.pose_updates, time.perf_counter()
             with_view.append(sum(learn_once(True) for _ in range(REPEATS)))
             pose_updates += view.pose_updates - n0
