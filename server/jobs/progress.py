@@ -42,6 +42,12 @@ class Progress:
     def record(self, query_index: int, plan: ExecutionPlan, log: IterationLog) -> None:
         index = np.searchsorted(plan.times_s, log.times_s)
         tp = log.tp_next if log.tp_next is not None else log.tp
+        if not (log.is_finite() and np.all(np.isfinite(tp.w))):
+            # A diverged simulation: nothing of it may reach the database. The learner stops
+            # this query here and its stop reason becomes the job's failure reason.
+            logger.warning("job %s: iteration %s not stored (non-finite)", self.job_id, log.index)
+            self.check()
+            return
         trajectory = {
             "times_s": log.times_s.tolist(),
             "positions_m": log.path_m.tolist(),
@@ -59,12 +65,6 @@ class Progress:
             "final_error_m": log.final_error_m,
             "peak_torque_nm": float(np.max(log.peak_torque_nm)),
         }
-        if not (log.is_finite() and np.all(np.isfinite(tp.w))):
-            # A diverged simulation: nothing of it may reach the database. The learner stops
-            # this query here and its stop reason becomes the job's failure reason.
-            logger.warning("job %s: iteration %s not stored (non-finite)", self.job_id, log.index)
-            self.check()
-            return
         with self.database.transaction() as session:
             add_iteration(
                 session,

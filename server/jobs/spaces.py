@@ -35,8 +35,8 @@ def default_expand_space(dim: int) -> QuerySpace:
 
 
 #: Bounds of what an expand job can turn into a movement; the request is refused outside.
-#: 2 m is beyond the reach of every arm in the catalogue (the iiwa's is 0.82 m from its
-#: shoulder); the durations and payloads bracket the protocols' 0.8-1.2 s and 0-1 kg widely.
+#: 2 m is beyond either arm of the catalogue (0.4 m and 1.3 m from base to last body); the
+#: durations and payloads bracket the protocols' 0.8-1.2 s and 0-1 kg widely.
 MAX_GOAL_OFFSET_M = 2.0
 DURATION_RANGE_S = (0.1, 60.0)
 MAX_PAYLOAD_KG = 50.0

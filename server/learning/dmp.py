@@ -40,8 +40,9 @@ ALPHA_X = 3.0
 #: Ridge term relative to the mean diagonal of the normal equations: keeps rarely excited
 #: bases bounded without visibly biasing the fit.
 RIDGE_RELATIVE = 1e-8
-#: Limits on stored DMPs, far beyond any reach (robots of the catalogue span < 1.5 m, their
-#: forcing weights stay < 1e3): only there so eq. 2-4 can never overflow to Inf or NaN.
+#: Limits on stored DMPs, far beyond any reach (the catalogue's arms measure 0.4 m and 1.3 m
+#: from base to last body; the 14 cm reach DMPs' forcing weights peak at 145): only there so
+#: eq. 2-4 can never overflow to Inf or NaN.
 MAX_ABS_POSITION_M = 100.0
 MAX_ABS_FORCING_W = 1e9
 DURATION_RANGE_S = (1e-3, 1e4)

@@ -23,7 +23,7 @@ from server.api.schemas.cmps import (
     CmpUpdate,
     TrajectoryPublic,
 )
-from server.api.schemas.common import MAX_ROW_ID, RowId, problem_responses
+from server.api.schemas.common import MAX_ROW_ID, RowId, RowOffset, problem_responses
 from server.learning.cmp import Cmp
 from server.learning.dmp import Dmp
 
@@ -66,7 +66,7 @@ def list_cmps(
     status: CmpStatusName | None = None,
     query_space: str | None = None,
     limit: Annotated[int, Query(ge=1, le=MAX_PAGE)] = 50,
-    offset: Annotated[int, Query(ge=0, le=MAX_ROW_ID)] = 0,
+    offset: RowOffset = 0,
 ) -> Response:
     """One page of CMPs (full records) ordered by id; ``count`` covers all pages."""
     if robot is not None and robot not in catalog.names():

@@ -13,7 +13,7 @@ from db.repository import jobs as repo
 from db.repository.cmp_queries import get_cmp
 from server.api.deps import CatalogDep, DatabaseDep, ReadSessionDep, SessionDep
 from server.api.events import job_events
-from server.api.schemas.common import MAX_ROW_ID, RowId, problem_responses
+from server.api.schemas.common import RowId, RowOffset, problem_responses
 from server.api.schemas.jobs import (
     ExpandJobCreate,
     JobAccepted,
@@ -102,7 +102,7 @@ def list_jobs(
     session: ReadSessionDep,
     status: JobStatusName | None = None,
     limit: Annotated[int, Query(ge=1, le=MAX_PAGE)] = 50,
-    offset: Annotated[int, Query(ge=0, le=MAX_ROW_ID)] = 0,
+    offset: RowOffset = 0,
 ) -> JobsPublic:
     records, count = repo.list_jobs(
         session, status=None if status is None else JobStatus(status), limit=limit, offset=offset
@@ -122,7 +122,7 @@ def read_iterations(
     job_id: RowId,
     session: ReadSessionDep,
     limit: Annotated[int, Query(ge=1, le=MAX_PAGE)] = 50,
-    offset: Annotated[int, Query(ge=0, le=MAX_ROW_ID)] = 0,
+    offset: RowOffset = 0,
 ) -> JobIterationsPublic:
     repo.get_job(session, job_id=job_id)  # 404 for unknown jobs
     rows = repo.list_iterations(session, job_id=job_id, limit=limit, offset=offset)

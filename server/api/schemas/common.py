@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import Path
+from fastapi import Path, Query
 from pydantic import BaseModel, ConfigDict, Field
 
 #: Request bodies: unknown fields are errors (a typo must not be silently ignored) and
@@ -14,6 +14,7 @@ STRICT_INPUT = ConfigDict(extra="forbid", allow_inf_nan=False)
 #: Ids, versions and offsets are 64-bit SQL integers: a larger one is a 422, not an overflow.
 MAX_ROW_ID = 2**63 - 1
 RowId = Annotated[int, Path(ge=1, le=MAX_ROW_ID)]
+RowOffset = Annotated[int, Query(ge=0, le=MAX_ROW_ID)]
 
 Vector = list[float]
 Matrix = list[list[float]]
