@@ -1,10 +1,13 @@
-"""Simulator-speed figures of the learning engines (issue 3), all on one model in one process.
+"""Simulator-speed figures of the exact engine (eq. 7 + eq. 10-13 every control step).
 
-raw_steps_per_s: a bare Python loop of mj_step on the coman_arm plant (impedance actuators
-included) replaying the controls of a 1 s reach - the simulator's own rate as Python sees it.
-batched/online_steps_per_s: simulated steps per second of whole learning iterations
-(execution + regression update) of one 1 s reach. batched_2thread_speedup: 8 reaches learned
-side by side, 2 threads against 1.
+raw_steps_per_s: a bare Python loop of mj_step on the coman_arm model replaying the motor
+torques that a learning execution of a 1 s reach commanded: the simulator's own rate as
+Python sees it, on the same motion (MuJoCo's cost depends on it: friction-loss constraints).
+exact_steps_per_s_<B>: aggregate controlled steps per second of B reaches learned side by
+side on one thread (execution + per-step regression). exact_ratio: B = 8 over raw;
+exact_ratio_32: B = 32; exact_single_ratio: B = 1. exact_2thread_speedup: B = 8 on two
+threads against one. Every figure is the best of interleaved repeats, so that a burst of
+load from other tenants of this shared machine hits each side alike.
 """
 
 from __future__ import annotations
@@ -15,73 +18,67 @@ from collections.abc import Callable
 import mujoco
 import numpy as np
 
-from server.learning.learner import LearningConfig, learn
 from server.learning.protocols.setup import make_engine, plans_for, reach_dmp, reach_offsets_m
+from server.learning.rls import RecursiveRegression
 from server.learning.robots import load_robot
-from server.learning.sim.plant import ImpedancePlant
+from server.learning.sim.engine import ExactEngine
+from server.learning.sim.plan import ExecutionPlan
 
-REPEATS = 5
-#: The thread speedup is a ratio of two best-of-N times; more runs make each best reliable.
-SPEEDUP_REPEATS = 11
+REPEATS = 7
+BATCHES = (1, 8, 32)
 
 
-def _best_rate(steps: int, work: Callable[[], object]) -> float:
-    """Steps per second of the fastest of REPEATS runs (the least disturbed by other load)."""
-    best = np.inf
-    for _ in range(REPEATS):
-        started = time.perf_counter()
-        work()
-        best = min(best, time.perf_counter() - started)
-    return steps / best
+def _learning_run(engine: ExactEngine, plans: list[ExecutionPlan]) -> Callable[[], object]:
+    M = engine.plant.n_joints
+
+    def run() -> object:
+        regressions = [RecursiveRegression(np.zeros((M, p.n_basis))) for p in plans]
+        return engine.run(plans, regressions, [True] * len(plans))
+
+    return run
 
 
 def run() -> dict[str, float]:
     robot = load_robot("coman_arm")
-    plans = plans_for(robot, [reach_dmp(robot, offset) for offset in reach_offsets_m(8)])
-    n_steps = plans[0].n_steps
-    for plan in plans:  # warm the cached bases and covariance schedules outside the timing
-        _ = plan.schedule
-
-    plant = ImpedancePlant(robot, robot.gains["low"])
-    model, data = plant.model, mujoco.MjData(plant.model)
-    state0 = plant.home_state()
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-
-    # The same motion as a learning iteration (zero TP, the impedance tracking p_d): how
-    # fast MuJoCo steps depends on the motion (friction-loss constraints), not only the model.
-    controls = np.zeros((n_steps, model.nu))
-    controls[:, robot.dof : robot.dof + 3] = plans[0].p_d_m
-    controls[:, robot.dof + 3 : robot.dof + 6] = plans[0].p_dot_d_m_s
+    plans = {
+        b: plans_for(robot, [reach_dmp(robot, o) for o in reach_offsets_m(b)]) for b in BATCHES
+    }
+    n_steps = plans[1][0].n_steps
+    engines = {b: make_engine(robot, nthread=1) for b in BATCHES}
+    engines[-8] = make_engine(robot, nthread=2)
+    plans[-8] = plans[8]
+    (record,) = engines[1].run(plans[1], [RecursiveRegression(np.zeros((robot.dof, 30)))], [True])
+    torques = record.tau_total_nm
+    model = engines[1].plant.model
+    data = mujoco.MjData(model)
 
     def raw() -> None:
-        mujoco.mj_setState(model, data, state0, spec)
+        mujoco.mj_resetDataKeyframe(model, data, 0)
         for k in range(n_steps):
-            data.ctrl[:] = controls[k]
+            data.ctrl[:] = torques[k]
             mujoco.mj_step(model, data)
 
-    raw_rate = _best_rate(n_steps, raw)
-    config = LearningConfig(mean_error_m=1e-9, max_iterations=3)  # never converges: 3 runs
-    figures: dict[str, float] = {"raw_steps_per_s": raw_rate}
-    for kind in ("batched", "online"):
-        with make_engine(robot, kind, nthread=1) as engine:
-            rate = _best_rate(3 * n_steps, lambda e=engine: learn(e, plans[:1], config=config))
-        figures[f"{kind}_steps_per_s"] = rate
-        figures[f"{kind}_ratio"] = rate / raw_rate
-    # 1 and 2 threads alternate, so a burst of load from other tenants of this shared machine
-    # hits both sides of the ratio alike (in blocks, one burst once gave 1.30 against 1.65-1.94).
-    engines = {n: make_engine(robot, "batched", nthread=n) for n in (1, 2)}
-    best = {n: np.inf for n in engines}
+    work: dict[int, Callable[[], object]] = {0: raw}
+    work.update({b: _learning_run(engines[b], plans[b]) for b in engines})
+    best = {key: np.inf for key in work}
     try:
-        for _ in range(SPEEDUP_REPEATS):
-            for n, engine in engines.items():
-                started = time.perf_counter()
-                learn(engine, plans, config=config)
-                best[n] = min(best[n], time.perf_counter() - started)
+        for _ in range(REPEATS):
+            for key, job in work.items():
+                # Wall time for the two-thread run (its CPU time counts both threads).
+                clock = time.perf_counter if key < 0 else time.process_time
+                started = clock()
+                job()
+                best[key] = min(best[key], clock() - started)
     finally:
         for engine in engines.values():
             engine.close()
-    rates = {n: 3 * n_steps * len(plans) / seconds for n, seconds in best.items()}
-    figures["batched_8_targets_1thread_steps_per_s"] = rates[1]
-    figures["batched_8_targets_2thread_steps_per_s"] = rates[2]
-    figures["batched_2thread_speedup"] = rates[2] / rates[1]
+    raw_rate = n_steps / best[0]
+    rate = {b: n_steps * len(plans[b]) / best[b] for b in engines}
+    figures = {"raw_steps_per_s": raw_rate}
+    for b in BATCHES:
+        figures[f"exact_steps_per_s_{b}"] = rate[b]
+    figures["exact_ratio"] = rate[8] / raw_rate
+    figures["exact_ratio_32"] = rate[32] / raw_rate
+    figures["exact_single_ratio"] = rate[1] / raw_rate
+    figures["exact_2thread_speedup"] = rate[-8] / rate[8]
     return figures

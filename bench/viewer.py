@@ -1,6 +1,6 @@
 """Cost of streaming to the live view: learning time with and without a LiveView fed in-process.
 
-Both arms learn the 8 coman_arm reaches (batched engine) REPEATS times per round; the "with"
+Both arms learn the 8 coman_arm reaches (exact engine) REPEATS times per round; the "with"
 arm also builds an IterationFrame per iteration, feeds an InMemoryProvider that a started
 LiveView polls, while the view replays poses and one raw websocket client (no browser)
 receives and discards every message viser sends. Rounds alternate so drift hits both arms.
@@ -54,7 +54,7 @@ def _drain(url: str, stop: threading.Event) -> None:
 
 def run() -> dict[str, float]:
     robot = load_robot("coman_arm")
-    engine = make_engine(robot, "batched")
+    engine = make_engine(robot)
     plans = plans_for(robot, [reach_dmp(robot, offset) for offset in reach_offsets_m()])
     config = LearningConfig()
     provider = InMemoryProvider()
@@ -65,7 +65,7 @@ def run() -> dict[str, float]:
 
         def on_iteration(plan_index, iteration, log):  # what an in-process runner does
             frame = IterationFrame.from_log(
-                job_id, plan_index, log, plans[plan_index].p_d_m[::10], final=log.met
+                job_id, plan_index, log, plans[plan_index].p_d_m[::10], final=log.converged
             )
             provider.add(JobSummary(job_id, robot.name, "running", iteration + 1), frame)
 

@@ -22,7 +22,10 @@ P = ParamSpec("P")
 console = Console()
 reproduce_app = typer.Typer(help="Reproduce the paper's experiments (figures + JSON).")
 
-EngineOpt = Annotated[str, typer.Option(help="batched (rollout in C) or online (per-step loop).")]
+EngineOpt = Annotated[
+    str,
+    typer.Option(help="exact (mujoco.batch, default) or reference (plain MuJoCo per simulation)."),
+]
 
 
 def register(app: typer.Typer) -> None:
@@ -49,7 +52,7 @@ def learn_command(
     offset: Annotated[
         tuple[float, float, float], typer.Option(help="Goal offset DX DY DZ (m) from home.")
     ] = (0.14, 0.0, 0.0),
-    engine: EngineOpt = "batched",
+    engine: EngineOpt = "exact",
     duration: Annotated[float, typer.Option(help="Movement duration tau (s).")] = 1.0,
     mean_error_mm: Annotated[float, typer.Option(help="e_c as a mean error (mm).")] = 1.0,
     max_iterations: Annotated[int, typer.Option()] = 15,
@@ -68,7 +71,10 @@ def learn_command(
 
         with make_engine(arm, engine) as sim:
             (result,) = learn(sim, plans, config=config, iter_callback=on_iteration)
-    console.print(f"{result.stop_reason}; iterations before meeting e_c: {result.iterations}")
+    console.print(
+        f"{result.stop_reason}; learning iterations {result.iterations}, "
+        f"executions {result.executions}"
+    )
     console.print(
         f"mean error {result.trace[0].mean_error_m * 1e3:.2f} mm -> "
         f"{result.final.mean_error_m * 1e3:.3f} mm (max {result.final.max_error_m * 1e3:.3f} mm)"
@@ -82,7 +88,7 @@ def learn_command(
 def reproduce_reach(
     out: Annotated[Path, typer.Option(help="Output folder.")],
     robot: Annotated[str, typer.Option()] = "coman_arm",
-    engine: EngineOpt = "batched",
+    engine: EngineOpt = "exact",
 ) -> None:
     """Experiment 1: 8 reaches on a 14 cm circle learned from zero (Fig. 2, Fig. 3)."""
     from server.learning.protocols.reach import run_reach

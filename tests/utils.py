@@ -13,41 +13,23 @@ def assert_finite(*arrays: NDArray[np.float64]) -> None:
         assert np.all(np.isfinite(array)), "non-finite values"
 
 
-def simulate_reach(robot, gains, offset_m, *, duration_s: float = 1.0, tau_f=None):
-    """Execute a min-jerk reach from home by ``offset_m`` under eq. 7 (zero TP unless given).
-
-    Plain mj_step1 -> ImpedanceController.torque -> mj_step2 loop on ``robot.model``.
-    Returns a dict: ``errors_m`` Shape (n,) tracking error norms, ``tau_nm`` Shape (n, M)
-    unclipped torques, ``qpos`` Shape (n, nq), ``p_d`` and ``p`` Shape (n, 3) [m].
+def simulate_reach(robot, gains, offset_m, *, duration_s: float = 1.0):
+    """Execute a min-jerk reach from home by ``offset_m`` under eq. 7 with a zero TP, on the
+    exact engine. Returns a dict: ``errors_m`` Shape (n,) tracking error norms, ``tau_nm``
+    Shape (n, M) applied torques, ``qpos`` Shape (n, nq), ``p_d`` and ``p`` Shape (n, 3) [m].
     """
-    import mujoco
+    from server.learning.protocols.setup import make_engine, plans_for, reach_dmp
 
-    from server.learning.controller import ImpedanceController
-
-    model = robot.model
-    data = robot.make_data()
-    controller = ImpedanceController(robot, gains)
-    dt = model.opt.timestep
-    n = round(duration_s / dt)
-    times = np.arange(n) * dt
-    p0 = robot.home_ee_position_m()
-    p_d = min_jerk(times, duration_s, p0, p0 + np.asarray(offset_m, dtype=float))
-    p_dot_d = np.gradient(p_d, dt, axis=0)
-    out = {k: [] for k in ("errors_m", "tau_nm", "qpos", "p")}
-    site = robot.ee_site_id
-    for k in range(n):
-        mujoco.mj_step1(model, data)
-        tau_ff = None if tau_f is None else tau_f(times[k])
-        tau = controller.torque(model, data, p_d[k], p_dot_d[k], tau_ff)
-        data.ctrl[:] = tau
-        out["errors_m"].append(np.linalg.norm(p_d[k] - data.site_xpos[site]))
-        out["tau_nm"].append(tau.copy())
-        out["qpos"].append(data.qpos.copy())
-        out["p"].append(data.site_xpos[site].copy())
-        mujoco.mj_step2(model, data)
-    result = {k: np.array(v) for k, v in out.items()}
-    result["p_d"] = p_d
-    return result
+    (plan,) = plans_for(robot, [reach_dmp(robot, np.asarray(offset_m, dtype=float), duration_s)])
+    with make_engine(robot, gains=gains) as engine:
+        (record,) = engine.execute([plan], [plan.zero_tp(robot.dof)])
+    return {
+        "errors_m": record.error_norm_m,
+        "tau_nm": record.tau_total_nm,
+        "qpos": record.qpos,
+        "p_d": record.p_d_m,
+        "p": record.p_m,
+    }
 
 
 # --- GPR generalization (tests/learning/test_generalize.py, test_active.py) ---------------
@@ -162,7 +144,7 @@ def free_port() -> int:
 def learn_into_provider(
     provider, job_id: str, *, robot_name="coman_arm", iterations=6, offset_m=(0.0, 0.14, 0.0)
 ):
-    """Run a real short learning job (one reach by ``offset_m``, batched engine) and feed every
+    """Run a real short learning job (one reach by ``offset_m``, exact engine) and feed every
     iteration to ``provider`` (an InMemoryProvider) as the jobs layer would.
 
     The default reach is sideways: coman_arm's forearm lies along +x, so a +x reach runs
@@ -178,13 +160,13 @@ def learn_into_provider(
     provider.add(JobSummary(job_id, robot_name, "running", 0))
 
     def on_iteration(plan_index, iteration, log):
-        final = log.met or iteration == config.max_iterations - 1
+        final = log.converged or iteration == config.max_iterations - 1
         desired = plans[plan_index].p_d_m[::10]
         frame = IterationFrame.from_log(job_id, plan_index, log, desired, final=final)
         provider.add(JobSummary(job_id, robot_name, "running", iteration + 1), frame)
 
-    engine = make_engine(robot, "batched")
-    (result,) = learn(engine, plans, config=config, iter_callback=on_iteration)
+    with make_engine(robot) as engine:
+        (result,) = learn(engine, plans, config=config, iter_callback=on_iteration)
     status = "succeeded" if result.converged else "failed"
     provider.add(JobSummary(job_id, robot_name, status, len(result.trace)))
     return result

@@ -14,6 +14,7 @@ from db.models import CmpRecord, CmpStatus, JobStatus, Provenance
 from db.repository.cmp_queries import get_cmp
 from db.repository.cmps import cmp_value, create_cmp, set_learned_state
 from db.repository.jobs import add_result_cmp, claim_job, finish_job, get_job, list_iterations
+from db.repository.robots import ensure_robot
 from server.jobs.examples import learned_examples
 from server.jobs.gains import gains_record
 from server.jobs.progress import JobCancelledError, Progress
@@ -24,8 +25,10 @@ from server.learning.errors import CmpError
 from server.learning.expansion import expand
 from server.learning.gpr.model import GprModel
 from server.learning.learner import IterationLog, LearningConfig, learn
-from server.learning.protocols.setup import make_engine
-from server.learning.robots import load_robot
+from server.learning.params import LearningParams
+from server.learning.protocols.setup import learning_params, make_engine
+from server.learning.robots import Robot, load_robot
+from server.learning.sim.engine import ExactEngine
 from server.learning.sim.plan import ExecutionPlan
 from server.learning.tp import TorquePrimitive
 from server.learning.validation import FloatArray
@@ -56,6 +59,8 @@ def run_job(
                 kind, params = job.type, dict(job.params)
             if kind == "learn":
                 status, reason, ids = _learn_job(db, job_id, params, progress)
+            elif kind == "evaluate":
+                status, reason, ids = _evaluate_job(db, params, progress)
             else:
                 status, reason, ids = _expand_job(db, job_id, params, progress)
         except JobCancelledError:
@@ -73,7 +78,22 @@ def run_job(
             db.close()
 
 
-def _config(params: dict[str, Any], plan: ExecutionPlan, done: int = 0) -> LearningConfig:
+def job_learning_params(robot: Robot, params: dict[str, Any]) -> LearningParams:
+    """The job's learning settings: its preset (default ``default``) and any value it sets."""
+    return learning_params(
+        robot,
+        preset=params.get("preset") or "default",
+        engine=params.get("engine"),
+        alpha_t=params.get("alpha_t"),
+        beta_t=params.get("beta_t"),
+        lam=params.get("lambda"),
+        p0=params.get("p0"),
+    )
+
+
+def _config(
+    params: dict[str, Any], plan: ExecutionPlan, learning: LearningParams, done: int = 0
+) -> LearningConfig:
     """``e_c`` is the e_p threshold of eq. 14 [m]; by default 1 mm mean error per step.
 
     ``done``: executions a resumed job already made; they count against max_iterations.
@@ -81,7 +101,16 @@ def _config(params: dict[str, Any], plan: ExecutionPlan, done: int = 0) -> Learn
     e_c = params.get("e_c")
     mean = DEFAULT_MEAN_ERROR_M if e_c is None else float(e_c) / plan.n_steps
     limit = int(params.get("max_iterations") or DEFAULT_MAX_ITERATIONS)
-    return LearningConfig(mean_error_m=mean, max_iterations=max(1, limit - done))
+    return LearningConfig(
+        mean_error_m=mean,
+        max_iterations=max(1, limit - done),
+        lam=learning.lam,
+        p0=learning.p0,
+    )
+
+
+def _engine(robot: Robot, learning: LearningParams, payload_kg: float = 0.0) -> ExactEngine:
+    return make_engine(robot, learning.engine, learning=learning.gains, payload_kg=payload_kg)
 
 
 def _last_tp(db: Database, job_id: int, query_index: int) -> TorquePrimitive | None:
@@ -123,10 +152,11 @@ def _learn_job(
         cmp = cmp_value(record)
         robot_name, space_name = record.robot, record.query_space
     robot = load_robot(robot_name)
-    engine_kind = params.get("engine") or "batched"
+    learning = job_learning_params(robot, params)
     plan = ExecutionPlan(cmp.dmp, robot.timestep_s, n_basis=cmp.tp.n_basis if cmp.tp else 30)
     init = params.get("init", "zero")
     tp0 = _last_tp(db, job_id, 0) if params.get("resume") else None
+    check_first = False
     if tp0 is None:
         if init == "current" and cmp.tp is not None:
             tp0 = cmp.tp
@@ -135,16 +165,17 @@ def _learn_job(
             examples = learned_examples(db, robot=robot_name, space=space, exclude_id=cmp_id)
             tp_gen = GprModel.fit(examples, space).predict(cmp.c).cmp.tp
             assert tp_gen is not None  # learned examples always have a TP
-            tp0 = tp_gen
+            tp0, check_first = tp_gen, True
         else:
             tp0 = plan.zero_tp(robot.dof)
     tp0 = _fit_tp(tp0, plan)
-    with make_engine(robot, engine_kind) as engine:
+    with _engine(robot, learning) as engine:
         (result,) = learn(
             engine,
             [plan],
             [tp0],
-            _config(params, plan, progress.iteration),
+            _config(params, plan, learning, progress.iteration),
+            check_first=check_first,
             iter_callback=_recorder(progress, 0, plan),
         )
     if not result.converged:
@@ -162,7 +193,7 @@ def _learn_job(
             cmp_id=cmp_id,
             expected_version=current.version,
             tp=result.tp,
-            gains=gains_record(robot, engine_kind),
+            gains=gains_record(robot.gains["low"], learning),
             e_p=result.final.e_p,
             mean_error_m=result.final.mean_error_m,
             status=CmpStatus.LEARNED,
@@ -172,13 +203,42 @@ def _learn_job(
     return JobStatus.SUCCEEDED, None, [cmp_id]
 
 
+def _evaluate_job(
+    db: Database, params: dict[str, Any], progress: Progress
+) -> tuple[JobStatus, str | None, list[int] | None]:
+    """One execution of a stored CMP with its TP fixed: its e_p, errors and path."""
+    cmp_id = int(params["cmp_id"])
+    with db.read() as session:
+        record: CmpRecord = get_cmp(session, cmp_id=cmp_id)
+        cmp = cmp_value(record)
+    robot = load_robot(record.robot)
+    learning = job_learning_params(robot, params)
+    payload = float(params.get("payload_kg", cmp.metadata.get("payload_kg", 0.0)) or 0.0)
+    n_basis = cmp.tp.n_basis if cmp.tp is not None else 30
+    plan = ExecutionPlan(cmp.dmp, robot.timestep_s, n_basis=n_basis)
+    tp = _fit_tp(cmp.tp, plan) if cmp.tp is not None else plan.zero_tp(robot.dof)
+    config = LearningConfig(mean_error_m=DEFAULT_MEAN_ERROR_M, max_iterations=1)
+    with _engine(robot, learning, payload) as engine:
+        (result,) = learn(
+            engine,
+            [plan],
+            [tp],
+            config,
+            check_first=True,
+            iter_callback=_recorder(progress, 0, plan),
+        )
+    if not result.final.is_finite():
+        return JobStatus.FAILED, result.stop_reason, None
+    return JobStatus.SUCCEEDED, None, [cmp_id]
+
+
 def _expand_job(
     db: Database, job_id: int, params: dict[str, Any], progress: Progress
 ) -> tuple[JobStatus, str | None, list[int] | None]:
     robot = load_robot(params["robot"])
+    learning = job_learning_params(robot, params)
     queries = [np.asarray(q, dtype=float) for q in params["queries"]]
     space = default_expand_space(queries[0].size)
-    engine_kind = params.get("engine") or "batched"
     with db.read() as session:
         done = len(get_job(session, job_id=job_id).result_cmp_ids)
     for index in range(done, len(queries)):
@@ -187,13 +247,13 @@ def _expand_job(
         plan = ExecutionPlan(dmp, robot.timestep_s)
         examples = learned_examples(db, robot=robot.name, space=space)
         resumed = _last_tp(db, job_id, index) if params.get("resume") else None
-        with make_engine(robot, engine_kind, payload_kg=payload) as engine:
+        with _engine(robot, learning, payload) as engine:
             if resumed is not None:  # continue this query's learning where it stopped
                 (result,) = learn(
                     engine,
                     [plan],
                     [_fit_tp(resumed, plan)],
-                    _config(params, plan),
+                    _config(params, plan, learning),
                     iter_callback=_recorder(progress, index, plan),
                 )
                 n_examples, provenance = len(examples), Provenance.LEARNED_FROM_GENERALIZED
@@ -205,7 +265,7 @@ def _expand_job(
                     [c],
                     _fixed_plan(plan),
                     database=examples,
-                    config=_config(params, plan),
+                    config=_config(params, plan, learning),
                     iter_callback=_recorder(progress, index, plan),
                 )
                 result, n_examples = step.result, step.n_examples
@@ -214,6 +274,9 @@ def _expand_job(
         if tp is None:
             return JobStatus.FAILED, f"query {index}: {result.stop_reason}", None
         with db.transaction() as session:
+            # The robot's row may not exist yet: an expand job can be a fresh database's
+            # first request.
+            ensure_robot(session, name=robot.name, dof=robot.dof, joint_names=robot.joint_names)
             meta = {"query_space": space.to_dict(), "n_examples": n_examples, "payload_kg": payload}
             new = create_cmp(
                 session,
@@ -223,7 +286,7 @@ def _expand_job(
                 query_space=space.name,
                 provenance=provenance,
                 status=CmpStatus.LEARNED,
-                gains=gains_record(robot, engine_kind),
+                gains=gains_record(robot.gains["low"], learning),
                 e_p=result.final.e_p,
                 mean_error_m=result.final.mean_error_m,
                 source_job_id=job_id,

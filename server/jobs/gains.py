@@ -1,4 +1,12 @@
-"""The gains record stored with a learned CMP, and its check when a CMP is imported."""
+"""The gains record stored with a learned CMP, its check on import, and the compatibility rule.
+
+A record holds the eq. 7 impedance gains the TP was learned under (``kp_n_per_m``, ...),
+the learning settings (``learning_alpha_t``, ``learning_beta_t``, ``learning_lambda``,
+``learning_p0``) and the ``engine``. A TP is a feedforward for one controller: two TPs may be
+generalized together only when their impedance gains are equal and both were learned on an
+exact engine (eq. 7 with the projected null space). Records of the former rollout engines
+(``batched``/``online``, which carry no ``engine`` key) are therefore never mixed in.
+"""
 
 from __future__ import annotations
 
@@ -7,31 +15,46 @@ from dataclasses import asdict, fields
 from typing import Any
 
 from server.learning.errors import InvalidInputError
-from server.learning.protocols.setup import learning_gains
-from server.learning.robots import Robot
+from server.learning.params import LearningParams
+from server.learning.protocols.setup import ENGINES
 from server.learning.robots.robot import ImpedanceGains
-from server.learning.sim.signal import LearningGains
 
-#: Every key a record may hold: the eq. 7 impedance preset and the eq. 13 learning gains.
-GAIN_KEYS = frozenset(
-    [f.name for f in fields(ImpedanceGains)] + [f"learning_{f.name}" for f in fields(LearningGains)]
-)
-
-
-def gains_record(robot: Robot, engine: str) -> dict[str, Any]:
-    """The impedance preset and eq. 13 gains the TP was learned with (numbers only)."""
-    return {
-        **asdict(robot.gains["low"]),
-        **{f"learning_{k}": v for k, v in asdict(learning_gains(robot, engine)).items()},
-    }
+IMPEDANCE_KEYS = tuple(f.name for f in fields(ImpedanceGains))
+LEARNING_KEYS = ("learning_alpha_t", "learning_beta_t", "learning_lambda", "learning_p0")
+#: Every key a record may hold. ``learning_lead_s`` is the former batched engine's.
+GAIN_KEYS = frozenset((*IMPEDANCE_KEYS, *LEARNING_KEYS, "learning_lead_s"))
 
 
-def check_gains_record(gains: Mapping[str, float], field: str = "gains") -> None:
-    """Raise InvalidInputError naming the key unless every gain is known and >= 0."""
+def gains_record(gains: ImpedanceGains, params: LearningParams) -> dict[str, Any]:
+    """The impedance gains and learning settings a TP was learned with."""
+    return {**asdict(gains), **params.to_record()}
+
+
+def check_gains_record(gains: Mapping[str, Any], field: str = "gains") -> None:
+    """Raise InvalidInputError naming the key unless every entry is known and valid."""
     for key, value in gains.items():
+        if key == "engine":
+            if value not in ENGINES:
+                raise InvalidInputError(
+                    f"{field}.engine", f"must be one of {tuple(ENGINES)}, got {value!r}"
+                )
+            continue
         if key not in GAIN_KEYS:
             raise InvalidInputError(
                 f"{field}.{key}", f"unknown gain; known: {', '.join(sorted(GAIN_KEYS))}"
             )
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise InvalidInputError(f"{field}.{key}", f"must be a number, got {value!r}")
         if not 0.0 <= value < float("inf"):
             raise InvalidInputError(f"{field}.{key}", f"must be finite and >= 0, got {value!r}")
+
+
+def compatible(record: Mapping[str, Any] | None, gains: ImpedanceGains) -> bool:
+    """Whether a TP learned under ``record`` may be generalized with TPs learned under
+    ``gains`` on an exact engine. A CMP with no record (given by a user) is admitted."""
+    if record is None:
+        return True
+    if record.get("engine") not in ENGINES:
+        return False
+    want = asdict(gains)
+    return all(record.get(key) == want[key] for key in IMPEDANCE_KEYS)

@@ -57,6 +57,8 @@ class Progress:
             "tp_tau_s": tp.tau_s,
             "tp_alpha_s": tp.alpha_s,
             "met": log.met,
+            "learned": log.learned,
+            "converged": log.converged,
         }
         metrics = {
             "e_p": log.e_p,

@@ -78,7 +78,8 @@ class DatabaseViewerProvider:
                         tp_w=np.asarray(traj.get("tp_executed_w", row.tp_w), dtype=np.float64),
                         tp_tau_s=float(traj["tp_tau_s"]),
                         tp_alpha_s=float(traj["tp_alpha_s"]),
-                        final=bool(traj.get("met", False)),
+                        # Rows written before the check execution existed carry "met" only.
+                        final=bool(traj.get("converged", traj.get("met", False))),
                     )
                 )
             except (CmpError, KeyError, TypeError, ValueError) as exc:

@@ -84,6 +84,7 @@ def expand(
         c = space.validate_query(raw_query, f"queries[{index}]")
         tp0, dmp0, std = generalized_start(examples, space, c)
         plan = plan_for(c, dmp0)
+        generalized = tp0 is not None
         if tp0 is None:
             tp0 = plan.zero_tp(engine.plant.n_joints)
         else:
@@ -96,7 +97,10 @@ def expand(
             if iter_callback is not None:
                 iter_callback(index, iteration, log)
 
-        (result,) = learn(engine, [plan], [tp0], config, iter_callback=forward)
+        # A generalized estimate is first executed as it is: stored at once if it meets e_c.
+        (result,) = learn(
+            engine, [plan], [tp0], config, check_first=generalized, iter_callback=forward
+        )
         step = ExpansionStep(c, len(examples), std, result, cmp=None)
         if result.converged:
             metadata = {

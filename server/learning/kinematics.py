@@ -8,9 +8,18 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
 
-from server.learning.controller import nullspace_projector, site_jacobian
 from server.learning.robots.robot import Robot
 from server.learning.validation import FloatArray, finite_array
+
+
+def site_jacobian(model: mujoco.MjModel, data: mujoco.MjData, site_id: int) -> FloatArray:
+    """Translational Jacobian of a site, world frame. Shape (3, nv) [m/rad].
+
+    Needs ``data`` after mj_kinematics + mj_comPos (or mj_forward).
+    """
+    jacp = np.zeros((3, model.nv))
+    mujoco.mj_jacSite(model, data, jacp, None, site_id)
+    return jacp
 
 
 @dataclass(frozen=True)
@@ -62,6 +71,8 @@ def solve_position_ik(
             return IkResult(q, err, it)
         J = site_jacobian(model, data, site_id)
         dq = J.T @ np.linalg.solve(J @ J.T + damping**2 * np.eye(3), e)
-        dq += nullspace_projector(J) @ (posture_gain * (q_rest_arr - q))
+        # The exact projector (not the controller's damped one): the IK converges to 1e-7 m.
+        N = np.eye(model.nv) - np.linalg.pinv(J) @ J
+        dq += N @ (posture_gain * (q_rest_arr - q))
         q = np.clip(q + dq, lo, hi)
     return IkResult(q, err, max_iter)

@@ -14,35 +14,39 @@ import numpy as np
 
 from server.learning.errors import InvalidInputError
 from server.learning.rls import LAMBDA, RecursiveRegression
-from server.learning.sim.batched import BatchedEngine
-from server.learning.sim.online import OnlineEngine
+from server.learning.sim.engine import ExactEngine
 from server.learning.sim.plan import ExecutionPlan
 from server.learning.sim.record import ExecutionRecord
 from server.learning.tp import TorquePrimitive
 from server.learning.validation import FloatArray, positive
 
-Engine = BatchedEngine | OnlineEngine
+Engine = ExactEngine
+#: A TP beyond this many times a motor's limit is not a torque this robot can give: learning
+#: has run away (the same factor bounds imported TPs).
+TP_LIMIT_FACTOR = 10.0
 
 
 @dataclass(frozen=True)
 class LearningConfig:
-    """``mean_error_m``: e_c of eq. 14 as a mean per step, e_c = L * mean_error_m [m]."""
+    """Stopping rule and RLS parameters of one learning run.
+
+    ``mean_error_m``: e_c of eq. 14 as a mean per step, e_c = L * mean_error_m [m].
+    ``max_iterations``: the most executions, the check of a converged TP included.
+    ``lam``, ``p0``: lambda and the initial covariance P_0 of eq. 11 (paper: 0.995 and 1).
+    """
 
     mean_error_m: float = 1e-3
     max_iterations: int = 15
     lam: float = LAMBDA
-    #: Initial RLS covariance P_0 of eq. 11. The paper's P_0 = 1 is in its units: here a
-    #: basis collects sum(psi) ~ 20 per 1 kHz execution, so P_0 = 1 gives the first
-    #: iteration an effective gain of ln(1 + sum psi) ~ 3 times that of later ones and the
-    #: second execution overshoots (measured: 27 mm -> 42 mm). 0.03 ~ 1 / sum(psi) makes the
-    #: first update like the others (RecursiveRegression itself defaults to the paper's 1).
-    p0: float = 0.03
+    p0: float = 1.0
     #: Stop as diverged when e_p grew this many iterations in a row.
     growth_patience: int = 3
 
     def __post_init__(self) -> None:
         positive("mean_error_m", self.mean_error_m)
         positive("p0", self.p0)
+        if not 0.0 < self.lam <= 1.0:
+            raise InvalidInputError("lambda", f"must lie in (0, 1], got {self.lam}")
         if self.max_iterations < 1:
             raise InvalidInputError("max_iterations", "must be >= 1")
 
@@ -52,7 +56,7 @@ class LearningConfig:
 
 @dataclass(frozen=True)
 class IterationLog:
-    """One execution: its metrics, the TP it ran with, and the path (decimated)."""
+    """One execution: its metrics, the TP it started with, and the path (decimated)."""
 
     index: int
     e_p: float
@@ -60,6 +64,7 @@ class IterationLog:
     max_error_m: float
     final_error_m: float
     peak_torque_nm: FloatArray
+    #: The TP at the start of the execution (eq. 10 changes it during a learning execution).
     tp: TorquePrimitive
     #: The execution decimated to at most 200 samples: times [s] Shape (n,), actual
     #: end-effector path [m] Shape (n, 3) (base frame), joint positions Shape (n, nq).
@@ -67,9 +72,15 @@ class IterationLog:
     path_m: FloatArray
     qpos: FloatArray
     met: bool
-    #: The TP the next iteration starts from (after this one's update); None when learning
-    #: stopped here (met e_c or diverged). Filled for the iteration callback.
+    #: Whether eq. 10-11 ran during this execution; False for a check of a fixed TP.
+    learned: bool = True
+    #: The TP the next execution starts from; None when learning stopped here.
     tp_next: TorquePrimitive | None = None
+
+    @property
+    def converged(self) -> bool:
+        """Whether this is the execution learning ends on: e_p < e_c with the TP fixed."""
+        return self.met and not self.learned
 
     def is_finite(self) -> bool:
         """Whether every metric and sampled array is finite (False after a divergence)."""
@@ -80,7 +91,7 @@ class IterationLog:
 
 @dataclass(frozen=True)
 class LearningResult:
-    """``iterations``: executions that missed e_c before the first that met it."""
+    """``tp``: on convergence, the TP whose fixed-weight execution (``final``) met e_c."""
 
     tp: TorquePrimitive
     converged: bool
@@ -90,17 +101,22 @@ class LearningResult:
 
     @property
     def iterations(self) -> int:
-        return sum(1 for log in self.trace if not log.met)
+        """Learning executions (the paper's I): those during which eq. 10-11 ran."""
+        return sum(1 for log in self.trace if log.learned)
+
+    @property
+    def executions(self) -> int:
+        """Every execution, the fixed-TP checks included."""
+        return len(self.trace)
 
     @property
     def final(self) -> IterationLog:
         return self.trace[-1]
 
 
-IterationCallback = Callable[[int, IterationLog], None]
-
-
-def _log(iteration: int, record: ExecutionRecord, tp: TorquePrimitive, e_c: float) -> IterationLog:
+def _log(
+    iteration: int, record: ExecutionRecord, tp: TorquePrimitive, e_c: float, learned: bool
+) -> IterationLog:
     index = record.decimation()
     return IterationLog(
         index=iteration,
@@ -113,7 +129,8 @@ def _log(iteration: int, record: ExecutionRecord, tp: TorquePrimitive, e_c: floa
         times_s=record.times_s[index],
         path_m=record.p_m[index],
         qpos=record.qpos[index],
-        met=record.e_p < e_c,
+        met=bool(record.e_p < e_c),
+        learned=learned,
     )
 
 
@@ -121,9 +138,15 @@ def _divergence(
     record: ExecutionRecord, limit_nm: FloatArray, history: list[float], patience: int
 ) -> str | None:
     if not record.is_finite():
-        return "diverged: the simulation produced non-finite values"
-    if np.any(record.peak_torque_nm > limit_nm * 1.5):
-        return "diverged: joint torque beyond 1.5x the motor limit (saturation)"
+        return "diverged: the simulation became unstable (non-finite or reset by MuJoCo)"
+    peaks = np.abs(record.w_end).max(axis=1)
+    over = np.flatnonzero(peaks > TP_LIMIT_FACTOR * limit_nm)
+    if over.size:
+        j = int(over[0])
+        return (
+            f"diverged: the learned TP ran away (joint {j} weights reach {peaks[j]:.3g} N m, "
+            f"over {TP_LIMIT_FACTOR:g}x its motor limit of {limit_nm[j]:g} N m)"
+        )
     # Growth from a plateau's noise is not divergence: it must also have doubled the best.
     if (
         len(history) > patience
@@ -140,73 +163,58 @@ def learn(
     initial_tps: Sequence[TorquePrimitive] | None = None,
     config: LearningConfig | None = None,
     *,
+    check_first: bool = False,
     iter_callback: Callable[[int, int, IterationLog], None] | None = None,
 ) -> list[LearningResult]:
     """Learn one TP per plan; ``iter_callback(plan_index, iteration, log)`` after each run.
 
-    Results whose learning stopped early keep the trace up to that iteration; the callback
-    sees every execution once, after its regression update.
+    Every execution learns (eq. 10-13 per step) until one meets e_c. The weights changed
+    during that execution, so its end-of-execution TP is then executed once more with fixed
+    weights: if that check meets e_c too, it is the result (the TP that met e_c), else
+    learning goes on from it. ``check_first``: the first execution is such a check of the
+    initial TP (a generalized estimate is stored at once when it meets e_c). All plans run
+    side by side on the engine. The callback sees every execution once.
     """
     config = config or LearningConfig()
     M = engine.plant.n_joints
     tps = list(initial_tps) if initial_tps is not None else [p.zero_tp(M) for p in plans]
     if len(tps) != len(plans):
         raise InvalidInputError("initial_tps", "needs one TP per plan")
+    for plan, tp in zip(plans, tps, strict=True):
+        plan.check_tp(tp)
     regressions = [RecursiveRegression(tp.w, P0=config.p0, lam=config.lam) for tp in tps]
     limit = engine.plant.robot.torque_limit_nm
     traces: list[list[IterationLog]] = [[] for _ in plans]
     results: list[LearningResult | None] = [None] * len(plans)
+    checking = [check_first] * len(plans)
     e_cs = [config.e_c(plan) for plan in plans]
+
+    def stop(i: int, tp: TorquePrimitive, converged: bool, reason: str) -> None:
+        results[i] = LearningResult(tp, converged, reason, e_cs[i], tuple(traces[i]))
+
     for iteration in range(config.max_iterations):
         active = [i for i, result in enumerate(results) if result is None]
         if not active:
             break
-        act_plans = [plans[i] for i in active]
-        before = [tps[i] for i in active]
-        if isinstance(engine, OnlineEngine):
-            records = engine.execute_and_learn(act_plans, [regressions[i] for i in active])
-        else:
-            records = engine.execute(act_plans, before)
-        logs = {i: _log(iteration, records[j], before[j], e_cs[i]) for j, i in enumerate(active)}
-        for j, i in enumerate(active):
-            traces[i].append(logs[i])
-            reason = _divergence(
-                records[j], limit, [t.e_p for t in traces[i]], config.growth_patience
-            )
-            if logs[i].met:
-                results[i] = LearningResult(
-                    before[j], True, "converged: e_p < e_c", e_cs[i], tuple(traces[i])
-                )
+        learning = [not checking[i] for i in active]
+        records = engine.run([plans[i] for i in active], [regressions[i] for i in active], learning)
+        for i, record, learned in zip(active, records, learning, strict=True):
+            before = tps[i]
+            log = _log(iteration, record, before, e_cs[i], learned)
+            traces[i].append(log)
+            reason = _divergence(record, limit, [t.e_p for t in traces[i]], config.growth_patience)
+            if log.met and not learned:
+                stop(i, before, True, "converged: e_p < e_c with the TP fixed")
             elif reason is not None:
-                results[i] = LearningResult(before[j], False, reason, e_cs[i], tuple(traces[i]))
-        if isinstance(engine, BatchedEngine):
-            pending = [(j, i) for j, i in enumerate(active) if results[i] is None]
-            engine.learn_from(
-                [plans[i] for _, i in pending],
-                [regressions[i] for _, i in pending],
-                [records[j] for j, _ in pending],
-            )
-        for i in active:
+                stop(i, before, False, reason)
+            elif iteration + 1 == config.max_iterations:
+                stop(i, before, False, f"stopped: e_p >= e_c after {iteration + 1} executions")
+            else:
+                tps[i] = before.with_weights(record.w_end)
+                checking[i] = log.met  # a learning execution met e_c: check its end TP
             if results[i] is None:
-                w = regressions[i].w
-                if not np.all(np.isfinite(w)):
-                    results[i] = LearningResult(
-                        tps[i], False, "diverged: non-finite TP weights", e_cs[i], tuple(traces[i])
-                    )
-                else:
-                    tps[i] = tps[i].with_weights(w)
-            # After the update, so a runner can persist the TP that learning goes on from.
-            log = replace(logs[i], tp_next=tps[i] if results[i] is None else None)
-            traces[i][-1] = log
+                log = replace(log, tp_next=tps[i])
+                traces[i][-1] = log
             if iter_callback is not None:
                 iter_callback(i, iteration, log)
-    for i, result in enumerate(results):
-        if result is None:
-            results[i] = LearningResult(
-                tps[i],
-                False,
-                f"stopped: e_p >= e_c after {config.max_iterations} iterations",
-                e_cs[i],
-                tuple(traces[i]),
-            )
     return [r for r in results if r is not None]

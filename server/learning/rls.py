@@ -10,7 +10,8 @@ reduces to P / lambda and P would grow without bound while the basis is inactive
 Eq. 11 never sees the error, only psi(s(t)), and s is time-driven, so the covariance path of
 a whole iteration is known in advance. With Q = 1/P, eq. 11 is Q <- lambda Q + psi, i.e.
 Q_k = A_k Q_0 + C_k with A, C depending on psi alone: ``IterationSchedule`` precomputes them
-once and ``update_iteration`` applies a recorded iteration in a few array operations.
+once, and ``shared_iteration_gains`` gives psi_i P_i(t+1) of eq. 10 for every step, so that a
+per-step loop applies eq. 10-11 exactly at the cost of one multiply-add.
 """
 
 from __future__ import annotations
@@ -83,32 +84,19 @@ class RecursiveRegression:
         eps_a = eps[:, None] if eps.ndim == 1 else eps[:, active]
         self.w[:, active] += psi_a * P * eps_a
 
-    def update_iteration(self, schedule: IterationSchedule, eps: FloatArray) -> None:
-        """All samples of one iteration at once, equal to ``update`` applied in order.
-
-        ``eps`` Shape (T, M), the learning signal of eq. 13 at each sample of ``schedule``.
-        """
-        want = (schedule.psi.shape[0], self.w.shape[0])
-        if eps.shape != want:
-            raise InvalidInputError("eps", f"expected shape {want}, got {eps.shape}")
-        if np.all(self.P[0] == self.P):
-            # Eq. 11 never sees the joint: from equal P every joint shares one path, (T, N).
-            Q0 = 1.0 / self.P[0]
-            P_next = 1.0 / (schedule.A * Q0 + schedule.C)
-            self.P = np.tile(P_next[-1], (self.P.shape[0], 1))
-            self.w += ((P_next * schedule.gain_psi).T @ eps).T
-            return
-        gains = self.iteration_gains(schedule)
-        self.w += np.einsum("tmn,tm->mn", gains, eps)
-
-    def iteration_gains(self, schedule: IterationSchedule) -> FloatArray:
-        """psi_i(t_k) P_ij(t_k + 1) for every sample of an iteration. Shape (T, M, N).
+    def shared_iteration_gains(self, schedule: IterationSchedule) -> FloatArray:
+        """psi_i(t_k) P_i(t_k + 1) for every sample k of an iteration. Shape (T, N).
 
         Advances P to the end of the iteration. Eq. 10 at sample k is then
-        ``w += gains[k] * eps_k[:, None]``, which lets a per-step loop apply eq. 10-11 at the
-        cost of one multiply-add.
+        ``w += eps_k[:, None] * gains[k]``, exactly ``update`` applied in order. Eq. 11
+        never sees the joint, so P stays equal across joints when P_0 is (the learner's
+        case), and one path serves them all.
         """
-        Q0 = 1.0 / self.P  # (M, N)
-        P_next = 1.0 / (schedule.A[:, None, :] * Q0[None] + schedule.C[:, None, :])  # (T, M, N)
-        self.P = P_next[-1].copy()
-        return np.asarray(P_next * schedule.gain_psi[:, None, :])
+        if not np.all(self.P[0] == self.P):
+            raise InvalidInputError("P", "joints have different covariances")
+        if schedule.lam != self.lam:
+            raise InvalidInputError("schedule", f"built for lambda {schedule.lam}, not {self.lam}")
+        Q0 = 1.0 / self.P[0]
+        P_next = 1.0 / (schedule.A * Q0 + schedule.C)  # (T, N)
+        self.P = np.tile(P_next[-1], (self.P.shape[0], 1))
+        return np.asarray(P_next * schedule.gain_psi)

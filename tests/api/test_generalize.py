@@ -29,8 +29,21 @@ def client(api: TestClient) -> TestClient:
     return api
 
 
-def seed(database: Database, queries, *, space: str = "goal_offset", **shape) -> list[int]:
-    """Learned synthetic CMPs of coman_arm (4 joints) at ``queries``, through the repository."""
+def exact_gains() -> dict:
+    """The gains record of a TP learned on the exact engine with coman_arm's defaults."""
+    from server.jobs.gains import gains_record
+    from server.learning.protocols.setup import learning_params
+    from server.learning.robots import load_robot
+
+    robot = load_robot(ROBOT)
+    return gains_record(robot.gains["low"], learning_params(robot))
+
+
+def seed(
+    database: Database, queries, *, space: str = "goal_offset", gains=None, **shape
+) -> list[int]:
+    """Learned synthetic CMPs of coman_arm (4 joints) at ``queries``, through the repository,
+    recorded as learned on the exact engine (``gains`` overrides the record)."""
     from server.learning.robots import load_robot
 
     robot = load_robot(ROBOT)
@@ -46,7 +59,7 @@ def seed(database: Database, queries, *, space: str = "goal_offset", **shape) ->
                 query_space=space,
                 provenance=Provenance.ZERO,
                 status=CmpStatus.LEARNED,
-                gains={"kp_n_per_m": 500.0},
+                gains=exact_gains() if gains is None else gains,
                 e_p=0.01,
                 mean_error_m=1e-4,
             )
@@ -114,7 +127,7 @@ def test_estimate_matches_the_in_process_model_and_is_cached(client, database) -
             cmp_id=ids[3],
             expected_version=record.version,
             tp=tp,
-            gains={"kp_n_per_m": 500.0},
+            gains=exact_gains(),
             e_p=0.005,
             mean_error_m=5e-5,
             status=CmpStatus.LEARNED,
@@ -125,6 +138,21 @@ def test_estimate_matches_the_in_process_model_and_is_cached(client, database) -
         repo.delete_cmp(session, cmp_id=ids[5])
     assert client.post(URL, json={"robot": ROBOT, "query": query}).json()["n_examples"] == 8
     assert fit_count(client) == 4
+
+
+def test_tps_of_another_controller_are_never_mixed_in(client, database) -> None:
+    """TPs learned on the former rollout engine (no ``engine`` in their record) or under
+    other impedance gains do not enter the model; with only those, generalize is a 409."""
+    legacy = {"kp_n_per_m": 500.0, "kd_ns_per_m": 40.0, "kn_nms_per_rad": 1.0}
+    stiffer = {**exact_gains(), "kp_n_per_m": 7500.0}
+    seed(database, circle_queries(4), gains=legacy)
+    response = client.post(URL, json={"robot": ROBOT, "query": [0.0, 0.0]})
+    assert response.status_code == 409, response.text
+    assert "exact engine" in response.json()["detail"]
+    seed(database, circle_queries(3, radius_m=0.1), gains=stiffer)
+    seed(database, circle_queries(5))
+    body = client.post(URL, json={"robot": ROBOT, "query": [0.0, 0.0]}).json()
+    assert body["n_examples"] == 5  # only the five exact ones with the low preset's gains
 
 
 def test_persisted_estimate_round_trips_as_an_untrained_generalized_cmp(client, database) -> None:

@@ -64,7 +64,7 @@ def test_add_iteration_refuses_a_non_finite_metric(database: Database, key: str)
 def test_progress_stores_finite_iterations_and_skips_a_diverged_one(database: Database) -> None:
     robot = load_robot("coman_arm")
     (plan,) = plans_for(robot, [reach_dmp(robot, reach_offsets_m(1)[0])])
-    with make_engine(robot, "batched") as engine:
+    with make_engine(robot) as engine:
         (result,) = learn(engine, [plan], config=LearningConfig(max_iterations=1))
     (log,) = result.trace
     job_id = _job(database)

@@ -80,7 +80,7 @@ def _defer_blocker(client: TestClient, cmp_id: int) -> int:
         "init": "zero",
         "e_c": 1e-9,
         "max_iterations": BLOCKER_MAX_ITERATIONS,
-        "engine": "online",
+        "engine": "reference",
         "robot": "coman_arm",
     }
     database = client.app.state.db  # type: ignore[attr-defined]
@@ -159,7 +159,7 @@ def test_two_workers_run_every_job_exactly_once_and_cancel_aborts(
         # Finished by converging or by its limit of 3 executions, never by a crash.
         assert job["status"] in ("succeeded", "failed"), job
         if job["status"] == "failed":
-            assert f"after {SHORT_MAX_ITERATIONS} iterations" in job["failure_reason"], job
+            assert f"after {SHORT_MAX_ITERATIONS} executions" in job["failure_reason"], job
         assert 1 <= job["iterations_done"] <= SHORT_MAX_ITERATIONS
     queue = {row["job_id"]: row for row in _queue_rows(url)}
     assert sorted(queue) == sorted([blocker, *shorts])  # one task per job, none extra

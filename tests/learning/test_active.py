@@ -112,7 +112,11 @@ def test_expand_reports_every_step() -> None:
     )
     assert [step.n_examples for step in trace.steps] == [1, 2, 3, 4]
     assert seen == list(trace.steps)
-    assert trace.max_std[0] == 1.0  # one example: the prior everywhere off it
+    # One example gives the prior everywhere off it; more corners shrink the largest
+    # held-out std, not monotonically (the hyperparameters are refitted each time):
+    # measured 1.0, 0.24, 0.55, 0.24.
+    assert np.all(trace.max_std[1:] < 0.75 * trace.max_std[0])
+    assert trace.max_std[-1] < 0.4 * trace.max_std[0]
     assert all(step.rms_tp_error_nm is None for step in trace.steps)
     with pytest.raises(InvalidInputError) as caught:
         expand(produce, GOAL_OFFSET_2D, lambda m, s: [0.0, 0.0], budget=0, held_out=queries)

@@ -1,5 +1,5 @@
-"""Eq. 7 controller: the site Jacobian against finite differences, the null-space projectors,
-and the torque's composition."""
+"""Eq. 7 controller: the site Jacobian against finite differences, the null-space projector,
+the torque's composition, saturation and the acceleration term."""
 
 from __future__ import annotations
 
@@ -11,11 +11,13 @@ import pytest
 
 from server.learning import InvalidInputError
 from server.learning.controller import (
-    ImpedanceController,
-    mass_matrix,
+    PINV_DAMPING_M2,
+    ImpedanceLaw,
+    LearningGains,
+    learning_signal,
     nullspace_projector,
-    site_jacobian,
 )
+from server.learning.kinematics import site_jacobian
 from server.learning.robots import ImpedanceGains, Robot, load_robot
 
 FD_STEP_RAD = 1e-6
@@ -66,110 +68,104 @@ def test_site_jacobian_matches_central_differences(robot: Robot) -> None:
 
 def test_kinematic_projector_exerts_no_static_task_force(robot: Robot) -> None:
     """N = I - J^T (J^+)^T: symmetric, idempotent, J N = 0, and (J^+)^T N tau = 0 (the static
-    end-effector force that a joint torque tau balances is (J^+)^T tau)."""
+    end-effector force that a joint torque tau balances is (J^+)^T tau). J^+ is damped by
+    d = PINV_DAMPING_M2, so each identity holds to ~d / sigma_min^2 of J."""
     rng = np.random.default_rng(11)
     for _ in range(5):
         data = _random_state(robot, rng)
         J = site_jacobian(robot.model, data, robot.ee_site_id)
         N = nullspace_projector(J)
+        sigma_min = np.linalg.svd(J, compute_uv=False).min()
+        tol = 4.0 * PINV_DAMPING_M2 / sigma_min**2
         np.testing.assert_allclose(N, N.T, atol=1e-12)
-        np.testing.assert_allclose(N @ N, N, atol=1e-10)
-        tau_null = N @ rng.normal(0.0, 10.0, robot.model.nv)
-        assert np.abs(np.linalg.pinv(J).T @ tau_null).max() < 1e-9  # N, i.e. zero force
-        assert np.trace(N) == pytest.approx(robot.dof - 3, abs=1e-9)  # null-space dimension
+        np.testing.assert_allclose(N @ N, N, atol=tol)
+        np.testing.assert_allclose(N, np.eye(robot.dof) - np.linalg.pinv(J) @ J, atol=tol)
+        tau = rng.normal(0.0, 10.0, robot.model.nv)
+        force = np.linalg.pinv(J).T @ (N @ tau)
+        assert np.abs(force).max() < tol * np.abs(tau).max() / sigma_min  # ~zero force
+        assert np.trace(N) == pytest.approx(robot.dof - 3, abs=3 * tol)  # null-space dimension
 
 
-def _ee_acceleration_from(robot: Robot, data: mujoco.MjData, tau_nm: np.ndarray) -> np.ndarray:
-    """The end-effector acceleration caused by ``tau_nm`` alone, simulated by MuJoCo: the change
-    of J q_ddot when tau is applied as motor controls (friction constraints off, so q_ddot is
-    affine in tau)."""
-    model = robot.model
-    saved = model.opt.disableflags
-    model.opt.disableflags = saved | mujoco.mjtDisableBit.mjDSBL_FRICTIONLOSS
-    try:
-        J = site_jacobian(model, data, robot.ee_site_id)
-        data.ctrl[:] = 0.0
-        mujoco.mj_forward(model, data)
-        qacc_0 = data.qacc.copy()
-        data.ctrl[:] = tau_nm
-        mujoco.mj_forward(model, data)
-        return np.asarray(J @ (data.qacc - qacc_0))
-    finally:
-        model.opt.disableflags = saved
-        data.ctrl[:] = 0.0
-
-
-def test_null_space_damping_does_not_accelerate_the_end_effector(robot: Robot) -> None:
-    """Static test: at rest on target (e = e_dot = 0) with a joint velocity q_dot, the only
-    torque left is the null-space damping -N K_n q_dot. With the dynamically consistent N it
-    produces zero end-effector acceleration, measured through MuJoCo's forward dynamics."""
-    rng = np.random.default_rng(5)
-    gains = ImpedanceGains(kp_n_per_m=500.0, kd_ns_per_m=40.0, kn_nms_per_rad=5.0)
-    controller = ImpedanceController(robot, gains, dynamically_consistent=True)
-    for _ in range(5):
-        data = _random_state(robot, rng)
-        e, e_dot, _ = controller.task_error(robot.model, data, np.zeros(3), np.zeros(3))
-        p, p_dot = -e, -e_dot  # track exactly where the arm is: the task term is zero
-        tau = controller.torque(robot.model, data, p, p_dot, None)
-        assert np.abs(tau).max() > 1e-2  # N m: the damping torque is not trivially zero
-        p_ddot = _ee_acceleration_from(robot, data, tau)
-        assert np.abs(p_ddot).max() < 1e-8  # m/s^2
-
-
-def test_kinematic_projector_does_move_a_redundant_arm() -> None:
-    """Why the test above needs the dynamically consistent N: the kinematic one, J M^-1 N != 0."""
-    robot = load_robot("coman_arm")
-    data = _random_state(robot, np.random.default_rng(2))
-    J = site_jacobian(robot.model, data, robot.ee_site_id)
-    N_kin = nullspace_projector(J)
-    N_dyn = nullspace_projector(J, M=mass_matrix(robot.model, data))
-    tau_0 = -5.0 * data.qvel
-    assert np.abs(_ee_acceleration_from(robot, data, N_kin @ tau_0)).max() > 1e-3  # m/s^2
-    assert np.abs(_ee_acceleration_from(robot, data, N_dyn @ tau_0)).max() < 1e-8
+def _law(robot: Robot, gains: ImpedanceGains) -> ImpedanceLaw:
+    return ImpedanceLaw(gains, robot.home_qpos, robot.torque_limit_nm)
 
 
 def test_torque_is_eq7(robot: Robot) -> None:
-    """With K_n = 0 the torque is J^T F with F = K_p e + K_d e_dot; tau_f adds unchanged."""
+    """tau = J^T (K_p e + K_d e_dot) + N (K_q (q_home - q) - K_n q_dot) + tau_f, term by term,
+    with N the damped kinematic projector; a null-space torque exerts no end-effector force."""
     rng = np.random.default_rng(9)
-    gains = ImpedanceGains(kp_n_per_m=800.0, kd_ns_per_m=60.0, kn_nms_per_rad=0.0)
-    controller = ImpedanceController(robot, gains)
+    gains = ImpedanceGains(800.0, 60.0, kn_nms_per_rad=3.0, kq_nm_per_rad=7.0)
+    law = _law(robot, gains)
     data = _random_state(robot, rng)
-    p_d, p_dot_d = rng.normal(0.0, 0.3, 3), rng.normal(0.0, 0.1, 3)
-    e, e_dot, J = controller.task_error(robot.model, data, p_d, p_dot_d)
-    np.testing.assert_allclose(e, p_d - data.site_xpos[robot.ee_site_id], atol=1e-15)
-    tau = controller.torque(robot.model, data, p_d, p_dot_d, None)
-    force_n = np.linalg.lstsq(J.T, tau, rcond=None)[0]
-    np.testing.assert_allclose(force_n, 800.0 * e + 60.0 * e_dot, rtol=1e-9)
-    tau_f = rng.normal(0.0, 3.0, robot.dof)
-    with_tp = controller.torque(robot.model, data, p_d, p_dot_d, tau_f)
-    np.testing.assert_allclose(with_tp - tau, tau_f, atol=1e-12)
-    with pytest.raises(InvalidInputError):
-        controller.torque(robot.model, data, p_d, p_dot_d, np.full(robot.dof, np.nan))
+    J = site_jacobian(robot.model, data, robot.ee_site_id)
+    e, e_dot = rng.normal(0.0, 0.01, 3), rng.normal(0.0, 0.05, 3)
+    tau_f = rng.normal(0.0, 1.0, robot.dof)
+    q, q_dot = data.qpos.copy(), data.qvel.copy()
+    tau = law.torque(J[None], e[None], e_dot[None], q[None], q_dot[None], tau_f[None])[0]
+    # N with the damped pseudo-inverse J^+ = J^T (J J^T + d I)^-1, written out here
+    N = np.eye(robot.dof) - J.T @ np.linalg.inv(J @ J.T + PINV_DAMPING_M2 * np.eye(3)) @ J
+    null = N @ (7.0 * (robot.home_qpos - q) - 3.0 * q_dot)
+    expected = J.T @ (800.0 * e + 60.0 * e_dot) + null + tau_f
+    np.testing.assert_allclose(tau, expected, rtol=1e-9, atol=1e-12)
+    # eq. 13 shares the product with J^T in ``command``
+    learning = LearningGains(alpha_t=200.0, beta_t=100.0)
+    _, eps = law.command(
+        J[None], e[None], e_dot[None], q[None], q_dot[None], tau_f[None], learning=learning
+    )
+    assert eps is not None
+    np.testing.assert_allclose(eps[0], J.T @ (200.0 * e + 100.0 * e_dot), rtol=1e-12)
+    np.testing.assert_allclose(
+        eps, learning_signal(J[None], e[None], e_dot[None], learning), rtol=1e-12
+    )
 
 
-def test_acceleration_term_uses_the_measured_acceleration() -> None:
-    """K_i e_ddot: J q_ddot + J_dot q_dot against central differences of p_dot = J q_dot."""
+def test_motors_saturate_the_total_command(robot: Robot) -> None:
+    law = _law(robot, robot.gains["low"])
+    data = _random_state(robot, np.random.default_rng(3))
+    J = site_jacobian(robot.model, data, robot.ee_site_id)[None]
+    big_e = np.full((1, 3), 10.0)  # 10 m of error: far past every motor's limit
+    tau = law.torque(
+        J, big_e, 0 * big_e, data.qpos[None], data.qvel[None], np.zeros((1, robot.dof))
+    )
+    assert np.all(np.abs(tau[0]) <= robot.torque_limit_nm)
+    assert np.any(np.isclose(np.abs(tau[0]), robot.torque_limit_nm))
+
+
+def test_acceleration_term_is_implemented_not_ignored() -> None:
+    """K_i multiplies the acceleration error: it adds J^T K_i e_ddot; without e_ddot the
+    command is refused, naming the field."""
     robot = load_robot("coman_arm")
-    model = robot.model
     data = _random_state(robot, np.random.default_rng(4))
-    controller = ImpedanceController(robot, ImpedanceGains(500.0, 40.0, 0.0, ki=2.0))
-    J = site_jacobian(model, data, robot.ee_site_id)
-    p_ddot = controller.ee_acceleration(model, data, J)
-    h = 1e-6
-
-    def p_dot_at(sign: float) -> np.ndarray:
-        shifted = mujoco.MjData(model)
-        shifted.qpos[:] = data.qpos + sign * h * data.qvel
-        shifted.qvel[:] = data.qvel + sign * h * data.qacc
-        mujoco.mj_forward(model, shifted)
-        return site_jacobian(model, shifted, robot.ee_site_id) @ shifted.qvel
-
-    np.testing.assert_allclose(p_ddot, (p_dot_at(1.0) - p_dot_at(-1.0)) / (2 * h), atol=1e-5)
-    base = ImpedanceController(robot, ImpedanceGains(500.0, 40.0, 0.0))
-    p = data.site_xpos[robot.ee_site_id]
-    tau_no_ki = base.torque(model, data, p, J @ data.qvel, None)
-    tau_matched = controller.torque(model, data, p, J @ data.qvel, None, p_ddot_d=p_ddot)
-    np.testing.assert_allclose(tau_matched, tau_no_ki, atol=1e-9)  # e_ddot = 0 adds nothing
+    J = site_jacobian(robot.model, data, robot.ee_site_id)[None]
+    args = (
+        np.full((1, 3), 1e-3),
+        np.zeros((1, 3)),
+        data.qpos[None],
+        data.qvel[None],
+        np.zeros((1, robot.dof)),
+    )
+    e_ddot = np.array([[0.5, -0.2, 0.1]])
+    with_ki = _law(robot, ImpedanceGains(500.0, 40.0, 0.0, ki=2.0))
+    without = _law(robot, ImpedanceGains(500.0, 40.0, 0.0))
+    difference = with_ki.torque(J, *args, e_ddot) - without.torque(J, *args)
+    np.testing.assert_allclose(difference[0], J[0].T @ (2.0 * e_ddot[0]), atol=1e-12)
     with pytest.raises(InvalidInputError) as info:
-        controller.torque(model, data, p, J @ data.qvel, None)
-    assert info.value.field == "p_ddot_d"
+        with_ki.torque(J, *args)
+    assert info.value.field == "e_ddot_m_s2"
+
+
+def test_engine_learns_with_k_i(robot: Robot) -> None:
+    """The engines feed K_i the backward-difference acceleration (the acceleration of step k
+    is not known before its torque): a reach still learns. K_i = 0.2 N s^2/m; 1.0 already
+    destabilizes coman_arm's low-gain loop through that one-step delay (measured)."""
+    from server.learning.learner import LearningConfig, learn
+    from server.learning.protocols.setup import make_engine, plans_for, reach_dmp
+
+    if robot.name != "coman_arm":
+        pytest.skip("one robot is enough for the K_i path")
+    low = robot.gains["low"]
+    gains = ImpedanceGains(low.kp_n_per_m, low.kd_ns_per_m, low.kn_nms_per_rad, ki=0.2)
+    plans = plans_for(robot, [reach_dmp(robot, [0.0, 0.1, 0.0])])
+    with make_engine(robot, gains=gains) as engine:
+        (result,) = learn(engine, plans, config=LearningConfig(mean_error_m=1e-3))
+    assert result.converged, result.stop_reason

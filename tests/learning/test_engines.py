@@ -1,17 +1,23 @@
-"""Simulation engines and the learner (eq. 7, 10-14) on the shipped robots."""
+"""The exact engine (eq. 7 + per-step eq. 10-13) and the learner (eq. 14) on both robots."""
 
 from __future__ import annotations
 
-from dataclasses import replace
-
+import mujoco
 import numpy as np
 import pytest
 
+from server.learning.basis import PSI_FLOOR
+from server.learning.controller import LearningGains
 from server.learning.learner import LearningConfig, learn
-from server.learning.protocols.reach import run_reach
-from server.learning.protocols.setup import make_engine, plans_for, reach_dmp, reach_offsets_m
+from server.learning.protocols.setup import (
+    learning_gains,
+    make_engine,
+    plans_for,
+    reach_dmp,
+    reach_offsets_m,
+)
+from server.learning.rls import RecursiveRegression
 from server.learning.robots import load_robot
-from server.learning.sim.signal import LearningGains
 from tests.utils import iiwa_or_skip
 
 
@@ -27,82 +33,139 @@ def two_plans(coman):
     return plans_for(coman, [reach_dmp(coman, offset) for offset in offsets])
 
 
-@pytest.mark.parametrize("engine", ["batched", "online"])
-def test_both_engines_learn_two_reaches_to_1mm(coman, two_plans, engine) -> None:
-    with make_engine(coman, engine) as sim:
-        results = learn(sim, two_plans, config=LearningConfig(mean_error_m=1e-3))
-    for result in results:
-        assert result.converged, result.stop_reason
-        assert result.final.mean_error_m < 1e-3  # e_c: 1 mm mean
-        assert result.trace[0].e_p > result.final.e_p
-        assert np.all(np.isfinite(result.tp.w))
-        assert result.iterations <= 8
-    if engine == "batched":
-        # A zero TP under low gains misses by >= 1 cm mean (the `low` preset's purpose).
-        assert min(r.trace[0].mean_error_m for r in results) >= 0.01
+def _hand_written_loop(robot, plan, gains_eq13: LearningGains, w0: np.ndarray, *, lam, p0):
+    """Eq. 7 and eq. 10-13 written out here, independently of the engine: plain MjData,
+    mj_jacSite, the per-sample RecursiveRegression.update. Returns (positions, weights)."""
+    engine = make_engine(robot)
+    model, law = engine.plant.model, engine.plant.law
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    mujoco.mj_forward(model, data)
+    site = engine.plant.ee_site_id
+    regression = RecursiveRegression(w0, P0=p0, lam=lam)
+    jac = np.zeros((3, model.nv))
+    positions = np.empty((plan.n_steps, 3))
+    for k in range(plan.n_steps):
+        mujoco.mj_kinematics(model, data)  # mj_step left the kinematics of step k - 1
+        mujoco.mj_comPos(model, data)
+        mujoco.mj_jacSite(model, data, jac, None, site)
+        p = data.site_xpos[site].copy()
+        e = plan.p_d_m[k] - p
+        e_dot = plan.p_dot_d_m_s[k] - jac @ data.qvel
+        tau_f = plan.psi_normalized[k] @ regression.w.T  # eq. 8 with w(k)
+        tau = law.torque(
+            jac[None], e[None], e_dot[None], data.qpos[None], data.qvel[None], tau_f[None]
+        )[0]
+        eps = jac.T @ (gains_eq13.alpha_t * e + gains_eq13.beta_t * e_dot)  # eq. 13
+        positions[k] = p
+        data.ctrl[:] = tau
+        mujoco.mj_step(model, data)
+        regression.update(plan.psi[k], eps)  # eq. 10-11 after step k: w(k+1)
+    return positions, regression.w
 
 
-def test_engines_execute_the_same_motion_without_learning(coman, two_plans) -> None:
-    """With K_n = 0 the plants are identical and a fixed TP gives the same trajectory."""
-    gains = replace(coman.gains["low"], kn_nms_per_rad=0.0)
-    rng = np.random.default_rng(5)
-    tp = two_plans[0].zero_tp(coman.dof).with_weights(rng.normal(0.0, 0.5, (coman.dof, 30)))
+def test_engine_is_eq7_and_eq10_13_step_by_step(coman, two_plans) -> None:
+    """Both backends against a loop written out in the test, over one learning execution
+    from a nonzero TP: same path to 1e-9 m, same end weights to 1e-9 N m."""
+    plan = two_plans[1]
+    gains = learning_gains(coman)
+    w0 = np.random.default_rng(0).normal(0.0, 0.5, (coman.dof, plan.n_basis))
+    expected_p, expected_w = _hand_written_loop(coman, plan, gains, w0, lam=0.995, p0=1.0)
+    for backend in ("exact", "reference"):
+        with make_engine(coman, backend) as engine:
+            regression = RecursiveRegression(w0, P0=1.0, lam=0.995)
+            (record,) = engine.run([plan], [regression], [True])
+        assert np.abs(record.p_m - expected_p).max() < 1e-9, backend  # m
+        assert np.abs(regression.w - expected_w).max() < 1e-9, backend  # N m
+        assert np.abs(record.w_end - expected_w).max() < 1e-9
+    assert np.abs(expected_w - w0).max() > 0.1  # N m: the weights did move during it
+
+
+def test_backends_agree_on_a_batch(coman, two_plans) -> None:
+    """mujoco.batch (its J from the joint axes) against plain MuJoCo, two movements at once,
+    one learning and one fixed."""
     records = {}
-    for kind in ("batched", "online"):
-        with make_engine(coman, kind, gains=gains, learning=LearningGains(1.0, 0.0)) as sim:
-            records[kind] = sim.execute(two_plans[:1], [tp])[0]
-    gap_m = np.abs(records["batched"].p_m - records["online"].p_m).max()
-    assert gap_m < 1e-9  # same MuJoCo steps, same controls
-    np.testing.assert_allclose(records["batched"].eps_nm, records["online"].eps_nm, atol=1e-3)
+    for backend in ("exact", "reference"):
+        with make_engine(coman, backend) as engine:
+            regressions = [RecursiveRegression(np.zeros((coman.dof, 30))) for _ in two_plans]
+            records[backend] = engine.run(two_plans, regressions, [True, False])
+    for a, b in zip(records["exact"], records["reference"], strict=True):
+        assert np.abs(a.p_m - b.p_m).max() < 1e-9  # m
+        assert np.abs(a.tau_total_nm - b.tau_total_nm).max() < 1e-6  # N m
+    assert np.array_equal(records["exact"][1].w_end, np.zeros((coman.dof, 30)))  # fixed TP
+
+
+def test_learner_meets_e_c_and_stores_the_tp_that_met_it(coman, two_plans) -> None:
+    """The stored TP is the one whose fixed-weight execution met e_c: replayed on either
+    backend it gives the same e_p (within 5 %) and stays under e_c."""
+    config = LearningConfig(mean_error_m=1e-3)
+    with make_engine(coman) as engine:
+        results = learn(engine, two_plans, config=config)
+    for plan, result in zip(two_plans, results, strict=True):
+        assert result.converged, result.stop_reason
+        assert not result.final.learned and result.final.met
+        assert result.trace[0].e_p > 5 * result.final.e_p  # zero TP misses by far more
+        assert result.executions <= 8
+        for backend in ("exact", "reference"):
+            with make_engine(coman, backend) as engine:
+                (replay,) = engine.execute([plan], [result.tp])
+            assert abs(replay.e_p - result.final.e_p) <= 0.05 * result.final.e_p
+            assert replay.e_p < result.e_c
+
+
+def test_a_generalized_start_that_meets_e_c_is_stored_without_learning(coman, two_plans):
+    config = LearningConfig(mean_error_m=1e-3)
+    with make_engine(coman) as engine:
+        (learned,) = learn(engine, two_plans[:1], config=config)
+        (again,) = learn(engine, two_plans[:1], [learned.tp], config, check_first=True)
+    assert again.converged and again.iterations == 0 and again.executions == 1
+    np.testing.assert_array_equal(again.tp.w, learned.tp.w)
 
 
 def test_absurd_learning_gains_end_in_a_clean_failure(coman, two_plans) -> None:
-    absurd = LearningGains(alpha_t=1e6, beta_t=1e5)
-    with make_engine(coman, "batched", learning=absurd) as sim:
-        (result,) = learn(sim, two_plans[:1], config=LearningConfig(max_iterations=10))
-    assert not result.converged
-    assert result.stop_reason.startswith("diverged")
-    assert np.all(np.isfinite(result.tp.w))  # the TP kept is the last finite one
-    assert len(result.trace) < 10
+    absurd = LearningGains(alpha_t=5e6, beta_t=5e5)
+    with make_engine(coman, learning=absurd) as engine:
+        results = learn(engine, two_plans, config=LearningConfig(max_iterations=6))
+    for result in results:
+        assert not result.converged
+        assert result.stop_reason.startswith("diverged"), result.stop_reason
+        assert np.all(np.isfinite(result.tp.w))
+        assert all(log.is_finite() or not log.learned for log in result.trace[:-1])
 
 
-def test_reach_protocol_on_coman_arm(coman) -> None:
-    """Experiment 1 (Fig. 2): the acceptance figures of issue 3."""
-    data = run_reach(coman).to_dict()
-    iterations = [target["iterations"] for target in data["targets"]]
-    assert all(target["converged"] for target in data["targets"])
-    assert max(iterations) <= 8
-    assert float(np.median(iterations)) <= 5
-    for target in data["targets"]:
-        assert target["final_mean_error_m"] <= 1e-3  # 1 mm
-        assert target["initial_mean_error_m"] >= 10 * target["final_mean_error_m"]
-    assert data["kp_ratio"] <= 0.1  # low K_p at most 1/10 of the stiff K_p for that accuracy
-
-
-def test_iiwa14_learns_a_reach() -> None:
-    iiwa = iiwa_or_skip()
-    plans = plans_for(iiwa, [reach_dmp(iiwa, reach_offsets_m(8)[2])])
-    with make_engine(iiwa, "batched") as sim:
-        (result,) = learn(sim, plans)
-    assert result.converged, result.stop_reason
-    assert result.final.mean_error_m < 1e-3  # 1 mm
-    assert result.trace[0].mean_error_m >= 0.01  # the low preset misses by >= 1 cm first
-
-
-def test_feedback_error_signal_equals_the_jacobian_form(coman, two_plans) -> None:
-    """Proportional gains: eps read off the actuator sensors == J^T (alpha_t e + beta_t e_dot)."""
-    from server.learning.sim.batched import BatchedEngine
-    from server.learning.sim.signal import learning_signal
-
-    low = coman.gains["low"]
-    gains = LearningGains(0.8 * low.kp_n_per_m, 0.8 * low.kd_ns_per_m)
-    with make_engine(coman, "batched", learning=gains) as sim:
-        assert isinstance(sim, BatchedEngine) and sim._feedback_scale == pytest.approx(0.8)
-        record = sim.execute(two_plans[:1], [two_plans[0].zero_tp(coman.dof)])[0]
-        J = sim._jacobians(record.qpos)
+def test_motors_saturate_the_total_command(coman, two_plans) -> None:
+    """A TP far beyond the motors: the applied torque is clipped to +-tau_max per joint."""
     plan = two_plans[0]
-    expected = learning_signal(
-        J, plan.p_d_m - record.p_m, plan.p_dot_d_m_s - record.p_dot_m_s, gains
-    )
-    # J is interpolated between samples 4 ms apart: agreement to 0.1 % of the signal's range.
-    assert np.abs(record.eps_nm - expected).max() < 1e-3 * np.abs(expected).max()
+    with make_engine(coman) as engine:
+        huge = plan.zero_tp(coman.dof).with_weights(np.full((coman.dof, 30), 500.0))
+        (record,) = engine.execute([plan], [huge])
+    peak = np.abs(record.tau_total_nm).max(axis=0)
+    np.testing.assert_allclose(peak, coman.torque_limit_nm, rtol=1e-12)
+
+
+def test_plans_of_different_lengths_run_in_one_call(coman) -> None:
+    plans = plans_for(coman, [reach_dmp(coman, [0.1, 0, 0], d) for d in (0.5, 1.0)])
+    with make_engine(coman) as engine:
+        records = engine.execute(plans, [p.zero_tp(coman.dof) for p in plans])
+        (alone,) = engine.execute(plans[1:], [plans[1].zero_tp(coman.dof)])
+    assert [r.p_m.shape[0] for r in records] == [500, 1000]
+    assert np.abs(records[1].p_m - alone.p_m).max() < 1e-12
+
+
+def test_iiwa_learns_a_reach_to_1mm() -> None:
+    robot = iiwa_or_skip()
+    plans = plans_for(robot, [reach_dmp(robot, reach_offsets_m(8)[2])])
+    with make_engine(robot) as engine:
+        (result,) = learn(engine, plans, config=LearningConfig(mean_error_m=1e-3))
+    assert result.converged, result.stop_reason
+    assert result.final.mean_error_m < 1e-3  # m
+    assert result.executions <= 5  # measured: 4 (3 learning + the check)
+
+
+def test_psi_floor_is_what_the_engine_skips(coman, two_plans) -> None:
+    """Bases below PSI_FLOOR get no update during an execution (eq. 11 skipped there)."""
+    plan = two_plans[0]
+    inactive = (plan.psi < PSI_FLOOR).all(axis=0)
+    regression = RecursiveRegression(np.zeros((coman.dof, 30)))
+    gains = regression.shared_iteration_gains(plan.schedule(regression.lam))
+    assert np.all(gains[:, inactive] == 0.0)

@@ -17,6 +17,7 @@ from server.learning import (
     TorquePrimitive,
 )
 from server.learning.basis import PSI_FLOOR
+from server.learning.rls import LAMBDA
 from tests.utils import min_jerk
 
 DT_S = 0.001
@@ -93,38 +94,25 @@ def test_rls_with_shared_error_signal_converges_over_iterations() -> None:
     assert all(b < a for a, b in itertools.pairwise(errors))
 
 
-def test_per_sample_and_vectorised_updates_agree() -> None:
-    rng = np.random.default_rng(1)
-    t = np.arange(0.0, 1.3, DT_S)  # past tau: the late bases underflow
-    tp = TorquePrimitive.zeros(4, 25, tau_s=1.0)
-    psi = tp.basis.psi(tp.phase(t))
-    eps = rng.normal(size=(t.size, 4))
-    w0 = rng.normal(size=(4, 25))
-    P0 = rng.uniform(0.2, 1.0, size=(4, 25))
-    per_sample = RecursiveRegression(w0, P0=P0)
-    for k in range(t.size):
-        per_sample.update(psi[k], eps[k])
-    vectorised = RecursiveRegression(w0, P0=P0)
-    vectorised.update_iteration(IterationSchedule(psi), eps)
-    np.testing.assert_allclose(vectorised.w, per_sample.w, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(vectorised.P, per_sample.P, rtol=1e-12, atol=0)
-
-
-def test_no_overflow_with_underflowing_psi() -> None:
+def test_covariance_grows_in_basis_tails_and_freezes_below_the_floor() -> None:
+    """Eq. 11 as P <- P / lambda where psi -> 0: in a basis' tail (psi above PSI_FLOOR but
+    tiny) its covariance grows, by at most 1/lambda per active sample; below the floor it
+    is frozen, so over a long hold it never runs away."""
     basis = RbfBasis(30, 3.0)
-    # Phases at the end of a long hold: the early bases are far below PSI_FLOOR, and where
-    # the phase is negative (never in practice, but arithmetic allows it) psi is exactly 0.
-    phases = np.where(np.arange(100_000) % 2 == 0, 1e-4, -30.0)
-    psi = basis.psi(phases)
-    assert (psi < PSI_FLOOR).any() and (psi == 0.0).any()
-    regression = RecursiveRegression(np.zeros((2, 30)))
-    eps = np.ones(2)
-    for row in psi[:2000]:
-        regression.update(row, eps)
-    regression.update_iteration(IterationSchedule(psi), np.ones((100_000, 2)))
-    assert np.all(np.isfinite(regression.P)) and np.all(np.isfinite(regression.w))
-    assert regression.P.max() <= 1.0 + 1e-12  # P never grows above its initial value
-    assert regression.P.min() > 0.0
+    t = np.arange(0.0, 4.0, DT_S)  # a 1 s phase, then a 3 s hold past tau
+    psi = basis.psi(np.exp(-3.0 * t / 1.0))
+    regression = RecursiveRegression(np.zeros((1, 30)))
+    peak = np.ones(30)
+    for row in psi:
+        regression.update(row, np.zeros(1))
+        peak = np.maximum(peak, regression.P[0])
+    active_steps = (psi >= PSI_FLOOR).sum(axis=0)
+    assert peak.max() > 1.1  # P does grow in the tails (measured: 1.34, the last basis)
+    assert np.all(peak <= LAMBDA ** (-active_steps.astype(float)) * (1.0 + 1e-9))
+    frozen = RecursiveRegression(np.zeros((1, 30)))
+    frozen.update(np.full(30, PSI_FLOOR / 10.0), np.ones(1))
+    assert np.array_equal(frozen.P, np.ones((1, 30)))  # below the floor: untouched
+    assert np.array_equal(frozen.w, np.zeros((1, 30)))
 
 
 def test_rls_rejects_bad_state() -> None:
@@ -137,11 +125,14 @@ def test_rls_rejects_bad_state() -> None:
     with pytest.raises(InvalidInputError) as info:
         RecursiveRegression(np.zeros((2, 3)), lam=1.5)
     assert info.value.field == "lam"
-    regression = RecursiveRegression(np.zeros((2, 3)))
-    schedule = IterationSchedule(np.ones((10, 3)))
+    regression = RecursiveRegression(np.zeros((2, 3)), lam=0.99)
     with pytest.raises(InvalidInputError) as info:
-        regression.update_iteration(schedule, np.zeros((9, 2)))
-    assert info.value.field == "eps"
+        regression.shared_iteration_gains(IterationSchedule(np.ones((10, 3))))
+    assert info.value.field == "schedule"  # built for another lambda
+    uneven = RecursiveRegression(np.zeros((2, 3)), P0=np.array([[1.0] * 3, [0.5] * 3]))
+    with pytest.raises(InvalidInputError) as info:
+        uneven.shared_iteration_gains(IterationSchedule(np.ones((10, 3))))
+    assert info.value.field == "P"
 
 
 def test_tp_rejects_bad_weights() -> None:
@@ -179,17 +170,22 @@ def test_cmp_round_trip_is_exact_and_checks_shapes() -> None:
     assert info.value.field == "dmp"
 
 
-def test_vectorised_update_with_a_shared_covariance_path() -> None:
-    """From equal P (the learner's case) every joint shares one covariance path."""
+def test_shared_gain_path_equals_per_sample_updates() -> None:
+    """The engine's form of eq. 10-11 (gains precomputed, one multiply-add per step) against
+    ``update`` applied sample by sample, past tau where the late bases underflow."""
     rng = np.random.default_rng(2)
-    t = np.arange(0.0, 1.2, DT_S)
+    t = np.arange(0.0, 1.3, DT_S)
     tp = TorquePrimitive.zeros(7, 30, tau_s=1.0)
     psi = tp.basis.psi(tp.phase(t))
     eps = rng.normal(size=(t.size, 7))
-    per_sample = RecursiveRegression(np.zeros((7, 30)), P0=0.03)
+    w0 = rng.normal(size=(7, 30))
+    per_sample = RecursiveRegression(w0, P0=0.5)
     for k in range(t.size):
         per_sample.update(psi[k], eps[k])
-    shared = RecursiveRegression(np.zeros((7, 30)), P0=0.03)
-    shared.update_iteration(IterationSchedule(psi), eps)
-    np.testing.assert_allclose(shared.w, per_sample.w, rtol=0, atol=1e-12)
+    shared = RecursiveRegression(w0, P0=0.5)
+    gains = shared.shared_iteration_gains(IterationSchedule(psi))
+    w = w0.copy()
+    for k in range(t.size):
+        w += eps[k][:, None] * gains[k]
+    np.testing.assert_allclose(w, per_sample.w, rtol=0, atol=1e-12)
     np.testing.assert_allclose(shared.P, per_sample.P, rtol=1e-12, atol=0)

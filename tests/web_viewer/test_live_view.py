@@ -18,7 +18,7 @@ from web_viewer.robot_view import RobotView
 @pytest.fixture(scope="module")
 def learned():
     provider = InMemoryProvider()
-    result = learn_into_provider(provider, "job-1", iterations=4)
+    result = learn_into_provider(provider, "job-1", iterations=8)
     return provider, result
 
 
@@ -36,12 +36,13 @@ def test_poll_draws_the_newest_iteration_and_its_charts(view, learned):
     last = result.trace[-1]
     assert view.controls.job.value == "job-1"
     assert view.controls.iteration.value == last.index  # following live
-    # Deterministic: this 4-iteration run meets e_c = 1.0 (1 mm mean) at its last iteration,
-    # e_p = 16.0, 4.42, 1.15, 0.50, so the job ends "succeeded" after 4 iterations.
-    assert result.converged and len(result.trace) == 4
+    # Deterministic: this run meets e_c = 1.0 (1 mm mean) in its 4th (learning) execution,
+    # e_p = 5.19, 2.01, 1.01, 0.55, and the 5th, its TP fixed, confirms it (0.41), so the
+    # job ends "succeeded" after 5 executions.
+    assert result.converged and len(result.trace) == 5
     assert (
         view.controls.status.content
-        == "**job-1** · robot `coman_arm` · **succeeded** · 4 iteration(s) done"
+        == "**job-1** · robot `coman_arm` · **succeeded** · 5 iteration(s) done"
     )
     x, e_p = view.error_plot.handle.data
     assert np.array_equal(x, [log.index for log in result.trace])

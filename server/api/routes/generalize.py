@@ -23,6 +23,7 @@ from db.repository.generalize import LearnedSpace
 from server.api.deps import CatalogDep, DatabaseDep
 from server.api.schemas.common import problem_responses
 from server.api.schemas.generalize import GeneralizationPublic, GeneralizeRequest
+from server.jobs.gains import compatible
 from server.learning.cmp import Cmp
 from server.learning.dmp import Dmp
 from server.learning.errors import InvalidInputError
@@ -35,6 +36,7 @@ from server.learning.generalize import (
     GprModel,
     QuerySpace,
 )
+from server.learning.robots import load_robot
 from server.learning.tp import TorquePrimitive
 
 router = APIRouter(prefix="/generalize", tags=["generalize"])
@@ -157,7 +159,15 @@ def _model(
     records: list[CmpRecord] = []
 
     def load_examples() -> Sequence[Cmp]:
-        records.extend(queries.learned_cmps(session, robot=robot, query_space=learned.name))
+        # Only TPs learned for the robot's current controller (exact eq. 7, same gains).
+        low = load_robot(robot).gains["low"]
+        rows = queries.learned_cmps(session, robot=robot, query_space=learned.name)
+        records.extend(row for row in rows if compatible(row.gains, low))
+        if not records:
+            _conflict(
+                f"robot {robot!r} has no learned CMPs in query space {learned.name!r} whose TPs "
+                "were learned on an exact engine with its current gains"
+            )
         return [_example(record, index) for index, record in enumerate(records)]
 
     try:

@@ -23,6 +23,7 @@ from server.api.schemas.jobs import (
     JobPublic,
     JobsPublic,
     JobStatusName,
+    LearnJobCreate,
 )
 from server.jobs.examples import learned_examples
 from server.jobs.spaces import check_expand_query, default_expand_space, space_for
@@ -59,7 +60,7 @@ def create_job(
     catalog: CatalogDep,
 ) -> JobAccepted:
     """Queue a learning job; its iterations stream at GET /jobs/{id}/events."""
-    params = body.model_dump(exclude_none=True)
+    params = body.model_dump(exclude_none=True, by_alias=True)
     if isinstance(body, ExpandJobCreate):
         robot = catalog.describe(body.robot)
         dims = {len(q) for q in body.queries}
@@ -73,7 +74,7 @@ def create_job(
     else:
         cmp = get_cmp(session, cmp_id=body.cmp_id)
         params["robot"] = cmp.robot
-        if body.init == "generalized":
+        if isinstance(body, LearnJobCreate) and body.init == "generalized":
             space = space_for(cmp.query_space, cmp.query_dim)
             if not learned_examples(database, robot=cmp.robot, space=space, exclude_id=cmp.id):
                 raise HTTPException(

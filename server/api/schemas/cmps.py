@@ -127,7 +127,9 @@ class CmpPublic(BaseModel):
     version: int
     dmp: DmpModel
     tp: TpModel | None
-    gains: dict[str, float] | None = Field(description="gains the TP was learned with")
+    gains: dict[str, float | str] | None = Field(
+        description="impedance gains, learning settings and engine the TP was learned with"
+    )
     e_p: float | None = Field(description="last verified summed tracking error (eq. 14) [m]")
     mean_error_m: float | None
     source_job_id: int | None

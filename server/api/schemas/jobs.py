@@ -10,7 +10,28 @@ from pydantic import BaseModel, ConfigDict, Field
 from server.api.schemas.common import MAX_ROW_ID, STRICT_INPUT, Matrix
 
 JobStatusName = Literal["queued", "running", "succeeded", "failed", "cancelled", "interrupted"]
-EngineName = Literal["batched", "online"]
+EngineName = Annotated[
+    Literal["exact", "reference"],
+    Field(
+        description="exact (default): eq. 7 and eq. 10-13 every control step, movements "
+        "batched on mujoco.batch; reference: the same loop on plain MuJoCo, one simulation "
+        "at a time (a cross-check)."
+    ),
+]
+PresetName = Annotated[
+    Literal["default", "paper"],
+    Field(
+        description="Learning settings: lambda = 0.995, P_0 = 1, beta_t / alpha_t = 0.5 s "
+        "and alpha_t = r K_p with the robot's rate r (the paper's values; 'default' is "
+        "'paper'). alpha_t, beta_t, lambda and p0 override single values."
+    ),
+]
+AlphaT = Annotated[float | None, Field(ge=0, le=1e7, description="alpha_t of eq. 13 [N/m]")]
+BetaT = Annotated[float | None, Field(ge=0, le=1e7, description="beta_t of eq. 13 [N s/m]")]
+Lambda = Annotated[
+    float | None, Field(gt=0, le=1, description="forgetting factor lambda of eq. 11")
+]
+P0 = Annotated[float | None, Field(gt=0, le=1e6, description="initial covariance P_0 (eq. 11)")]
 EC = Annotated[
     float | None,
     Field(
@@ -34,6 +55,30 @@ class LearnJobCreate(BaseModel):
     e_c: EC = None
     max_iterations: MaxIterations = None
     engine: EngineName | None = None
+    preset: PresetName | None = None
+    alpha_t: AlphaT = None
+    beta_t: BetaT = None
+    lambda_: Lambda = Field(default=None, alias="lambda")
+    p0: P0 = None
+
+
+class EvaluateJobCreate(BaseModel):
+    """Replay a stored CMP once with its TP fixed (no learning)."""
+
+    model_config = ConfigDict(
+        **STRICT_INPUT,
+        json_schema_extra={"examples": [{"type": "evaluate", "cmp_id": 1}]},
+    )
+
+    type: Literal["evaluate"]
+    cmp_id: int = Field(ge=1, le=MAX_ROW_ID)
+    engine: EngineName | None = None
+    payload_kg: float | None = Field(
+        default=None,
+        ge=0,
+        le=50,
+        description="End-effector payload [kg]; default: the CMP's own (0 if it has none).",
+    )
 
 
 class ExpandJobCreate(BaseModel):
@@ -58,9 +103,16 @@ class ExpandJobCreate(BaseModel):
     e_c: EC = None
     max_iterations: MaxIterations = None
     engine: EngineName | None = None
+    preset: PresetName | None = None
+    alpha_t: AlphaT = None
+    beta_t: BetaT = None
+    lambda_: Lambda = Field(default=None, alias="lambda")
+    p0: P0 = None
 
 
-JobCreate = Annotated[LearnJobCreate | ExpandJobCreate, Field(discriminator="type")]
+JobCreate = Annotated[
+    LearnJobCreate | ExpandJobCreate | EvaluateJobCreate, Field(discriminator="type")
+]
 
 
 class JobAccepted(BaseModel):

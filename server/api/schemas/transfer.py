@@ -34,7 +34,7 @@ class CmpExport(BaseModel):
     query: Vector = Field(min_length=1, max_length=64)
     dmp: DmpModel
     tp: TpModel | None
-    gains: dict[str, float] | None = None
+    gains: dict[str, float | str] | None = None
     e_p: float | None = None
     mean_error_m: float | None = None
     status: CmpStatusName = "untrained"

@@ -36,8 +36,10 @@ def _learn_query(
     (plan,) = plans_for(robot, [reach_dmp(robot, np.array([c[0], c[1], 0.0]), duration)])
     if tp0 is not None:  # the TP is tied to the plan's execution time
         tp0 = TorquePrimitive(w=tp0.w, tau_s=plan.tau_s, alpha_s=plan.alpha_s)
-    with make_engine(robot, "batched", payload_kg=payload) as engine:
-        (result,) = learn(engine, [plan], None if tp0 is None else [tp0], config)
+    with make_engine(robot, payload_kg=payload) as engine:
+        (result,) = learn(
+            engine, [plan], None if tp0 is None else [tp0], config, check_first=tp0 is not None
+        )
     space = GOAL_OFFSET_2D if c.size == 2 else GOAL_DURATION_PAYLOAD
     cmp = Cmp(dmp=plan.dmp, tp=result.tp, c=c, metadata={QUERY_SPACE_KEY: space.to_dict()})
     return result, cmp

@@ -69,10 +69,12 @@ class ExpandReport:
             "targets_m": self.offsets_m.tolist(),
             "cold": {
                 "iterations": self.cold_iterations,
+                "executions": [result.executions for result in self.cold],
                 "mean_error_m": [[log.mean_error_m for log in r.trace] for r in self.cold],
             },
             "warm": {
                 "iterations": self.warm_iterations,
+                "executions": [step.result.executions for step in self.warm],
                 "order": list(self.order),
                 "provenance": [step.provenance for step in self.warm],
                 "initial_std": [step.initial_std for step in self.warm],
@@ -82,6 +84,7 @@ class ExpandReport:
             "interior": {
                 "query": self.interior.query.tolist(),
                 "iterations": self.interior.result.iterations,
+                "executions": self.interior.result.executions,
                 "mean_error_m": self.interior.result.trace[0].mean_error_m,
                 "final_mean_error_m": self.interior.result.final.mean_error_m,
                 "provenance": self.interior.provenance,
@@ -117,7 +120,7 @@ def run_expand(
             return None
         return lambda i, it, log: iter_callback(tag, i, it, log)
 
-    with make_engine(robot, "batched", nthread=nthread) as engine:
+    with make_engine(robot, nthread=nthread) as engine:
         cold = learn(engine, plans, config=config, iter_callback=tagged("cold"))
         queries = [offsets[i, :2] for i in order]
         warm = expand(

@@ -9,7 +9,13 @@ from typing import Any
 import numpy as np
 
 from server.learning.learner import IterationLog, LearningConfig, LearningResult, learn
-from server.learning.protocols.setup import make_engine, plans_for, reach_dmp, reach_offsets_m
+from server.learning.protocols.setup import (
+    DEFAULT_ENGINE,
+    make_engine,
+    plans_for,
+    reach_dmp,
+    reach_offsets_m,
+)
 from server.learning.robots import Robot
 from server.learning.sim.plan import ExecutionPlan
 from server.learning.validation import FloatArray
@@ -36,6 +42,7 @@ class ReachReport:
                 {
                     "goal_offset_m": offset.tolist(),
                     "iterations": result.iterations,
+                    "executions": result.executions,
                     "converged": result.converged,
                     "stop_reason": result.stop_reason,
                     "initial_mean_error_m": result.trace[0].mean_error_m,
@@ -65,7 +72,7 @@ def stiffness_for_accuracy(
         gains = replace(
             low, kp_n_per_m=low.kp_n_per_m * factor, kd_ns_per_m=low.kd_ns_per_m * np.sqrt(factor)
         )
-        with make_engine(robot, "batched", gains=gains, nthread=nthread) as engine:
+        with make_engine(robot, gains=gains, nthread=nthread) as engine:
             records = engine.execute(plans, [p.zero_tp(robot.dof) for p in plans])
         return max(r.mean_error_m if r.is_finite() else np.inf for r in records)
 
@@ -84,7 +91,7 @@ def stiffness_for_accuracy(
 def run_reach(
     robot: Robot,
     *,
-    engine: str = "batched",
+    engine: str = DEFAULT_ENGINE,
     config: LearningConfig | None = None,
     nthread: int = 2,
     n_targets: int = 8,

@@ -7,33 +7,69 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
+from server.learning.controller import LearningGains
 from server.learning.dmp import Dmp
 from server.learning.errors import InvalidInputError
+from server.learning.params import PAPER_BETA_OVER_ALPHA_S, PAPER_P0, PRESETS, LearningParams
+from server.learning.rls import LAMBDA
 from server.learning.robots import ImpedanceGains, Robot
-from server.learning.sim.batched import BatchedEngine
-from server.learning.sim.online import OnlineEngine
+from server.learning.sim.engine import ExactEngine
 from server.learning.sim.plan import ExecutionPlan
 from server.learning.sim.plant import ImpedancePlant
-from server.learning.sim.signal import LearningGains
 from server.learning.validation import FloatArray
 
-#: eq. 13 gains per robot, tuned on the reach protocol: 0.8 times the low preset's K_p and
-#: K_d, so the batched engine reads eps off the actuator-torque sensors (feedback-error
-#: learning, sim/batched.py). The batched engine adds a 50 ms lead (sim/signal.py); the
-#: online engine runs eq. 13 as is.
-LEARNING_GAINS: dict[str, LearningGains] = {
-    "coman_arm": LearningGains(alpha_t=400.0, beta_t=32.0, lead_s=0.05),
-    "iiwa14": LearningGains(alpha_t=2400.0, beta_t=240.0, lead_s=0.05),
-}
-ENGINES = ("batched", "online")
+#: Engine names a job may ask for: ``exact`` (mujoco.batch) and ``reference`` (plain
+#: MuJoCo per simulation). Both run the same eq. 7 and eq. 10-13 every control step.
+ENGINES = {"exact": "batch", "reference": "reference"}
+DEFAULT_ENGINE = "exact"
 REACH_RADIUS_M = 0.14
 REACH_DURATION_S = 1.0
 DEMO_RATE_HZ = 1000.0
 
 
-def learning_gains(robot: Robot, engine: str) -> LearningGains:
-    gains = LEARNING_GAINS.get(robot.name, LearningGains(400.0, 35.0, 0.05))
-    return gains if engine == "batched" else LearningGains(gains.alpha_t, gains.beta_t)
+#: alpha_t / K_p per robot, chosen on the learning matrix (protocols/matrix.py: 20
+#: movements of 0.3-5 s, 2-25 cm, 3-D, arcs, 100 Hz-1 kHz and non-uniform demonstrations,
+#: payloads 0-1.5 kg), never on one protocol. coman_arm: 0.3 converges on all 20, 0.35-0.5
+#: leave the 1 kg / 2 s movement on a ~1.2 mm plateau (Coulomb friction) that slowly grows.
+#: iiwa14: 0.5 converges on all 20 in at most 4 executions; 0.3 needs up to 5.
+LEARNING_RATE = {"coman_arm": 0.3, "iiwa14": 0.5}
+DEFAULT_LEARNING_RATE = 0.3
+
+
+def learning_params(
+    robot: Robot,
+    *,
+    preset: str = "default",
+    engine: str | None = None,
+    alpha_t: float | None = None,
+    beta_t: float | None = None,
+    lam: float | None = None,
+    p0: float | None = None,
+) -> LearningParams:
+    """The robot's learning settings from ``preset``, with any value given overriding it.
+
+    alpha_t = r K_p of the low preset (r from LEARNING_RATE), beta_t = 0.5 s x alpha_t,
+    lambda = 0.995 and P_0 = 1 as in the paper. ``beta_t`` follows an overridden alpha_t.
+    """
+    if preset not in PRESETS:
+        raise InvalidInputError("preset", f"must be one of {PRESETS}, got {preset!r}")
+    engine = engine or DEFAULT_ENGINE
+    if engine not in ENGINES:
+        raise InvalidInputError("engine", f"must be one of {tuple(ENGINES)}, got {engine!r}")
+    rate = LEARNING_RATE.get(robot.name, DEFAULT_LEARNING_RATE)
+    alpha = rate * robot.gains["low"].kp_n_per_m if alpha_t is None else alpha_t
+    return LearningParams(
+        engine=engine,
+        alpha_t=alpha,
+        beta_t=PAPER_BETA_OVER_ALPHA_S * alpha if beta_t is None else beta_t,
+        lam=LAMBDA if lam is None else lam,
+        p0=PAPER_P0 if p0 is None else p0,
+    )
+
+
+def learning_gains(robot: Robot) -> LearningGains:
+    """The robot's default eq. 13 gains (``learning_params(robot).gains``)."""
+    return learning_params(robot).gains
 
 
 def min_jerk(times_s: ArrayLike, duration_s: float, p0_m: ArrayLike, p1_m: ArrayLike) -> FloatArray:
@@ -70,18 +106,17 @@ def plans_for(robot: Robot, dmps: Sequence[Dmp], n_basis: int = 30) -> list[Exec
 
 def make_engine(
     robot: Robot,
-    engine: str = "batched",
+    engine: str = DEFAULT_ENGINE,
     *,
     gains: ImpedanceGains | None = None,
     learning: LearningGains | None = None,
     payload_kg: float = 0.0,
     nthread: int = 1,
-) -> BatchedEngine | OnlineEngine:
+) -> ExactEngine:
+    """The engine ``engine`` on the robot with ``gains`` (default: its low preset)."""
     if engine not in ENGINES:
-        raise InvalidInputError("engine", f"must be one of {ENGINES}, got {engine!r}")
-    gains = gains or robot.gains["low"]
-    learning = learning or learning_gains(robot, engine)
-    if engine == "batched":
-        return BatchedEngine(ImpedancePlant(robot, gains, payload_kg), learning, nthread=nthread)
-    plant = ImpedancePlant(robot, gains, payload_kg, nullspace_as_joint_damping=False)
-    return OnlineEngine(plant, learning)
+        raise InvalidInputError("engine", f"must be one of {tuple(ENGINES)}, got {engine!r}")
+    plant = ImpedancePlant(robot, gains or robot.gains["low"], payload_kg)
+    return ExactEngine(
+        plant, learning or learning_gains(robot), nthread=nthread, backend=ENGINES[engine]
+    )

@@ -19,8 +19,9 @@ from server.learning.validation import FloatArray, positive
 class ExecutionPlan:
     """The DMP sampled at the simulator's step ``dt_s`` over its duration tau.
 
-    ``p_d_m``, ``p_dot_d_m_s`` Shape (L, 3), base frame; step k is time k dt. ``n_basis`` and
-    ``alpha_s`` fix the TP basis (eq. 8-9) over the same L steps.
+    ``p_d_m``, ``p_dot_d_m_s``, ``p_ddot_d_m_s2`` Shape (L, 3), base frame; step k is time
+    k dt. The demonstration's own sampling never enters: the DMP is integrated at ``dt_s``.
+    ``n_basis`` and ``alpha_s`` fix the TP basis (eq. 8-9) over the same L steps.
     """
 
     dmp: Dmp
@@ -30,6 +31,7 @@ class ExecutionPlan:
     times_s: FloatArray = field(init=False, repr=False)
     p_d_m: FloatArray = field(init=False, repr=False)
     p_dot_d_m_s: FloatArray = field(init=False, repr=False)
+    p_ddot_d_m_s2: FloatArray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         dt = positive("dt", self.dt_s)
@@ -42,6 +44,7 @@ class ExecutionPlan:
         object.__setattr__(self, "times_s", traj.times_s[:n_steps])
         object.__setattr__(self, "p_d_m", traj.p_d[:n_steps])
         object.__setattr__(self, "p_dot_d_m_s", traj.p_dot_d[:n_steps])
+        object.__setattr__(self, "p_ddot_d_m_s2", traj.p_ddot_d[:n_steps])
 
     @property
     def n_steps(self) -> int:
@@ -71,8 +74,14 @@ class ExecutionPlan:
         return self.basis.normalized(self.s)
 
     @cached_property
-    def schedule(self) -> IterationSchedule:
-        return IterationSchedule(self.psi)
+    def _schedules(self) -> dict[float, IterationSchedule]:
+        return {}
+
+    def schedule(self, lam: float) -> IterationSchedule:
+        """The covariance path of eq. 11 over this plan for forgetting factor ``lam``."""
+        if lam not in self._schedules:
+            self._schedules[lam] = IterationSchedule(self.psi, lam)
+        return self._schedules[lam]
 
     def zero_tp(self, n_joints: int) -> TorquePrimitive:
         return TorquePrimitive.zeros(n_joints, self.n_basis, self.tau_s, self.alpha_s)

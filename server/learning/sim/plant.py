@@ -1,4 +1,4 @@
-"""A robot's MuJoCo model with the eq. 7 impedance built in as actuators, and probes."""
+"""A robot's MuJoCo model (+ an optional point payload) with the eq. 7 law that drives it."""
 
 from __future__ import annotations
 
@@ -7,33 +7,28 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from server.learning.controller import ImpedanceLaw
 from server.learning.errors import InvalidInputError
 from server.learning.robots import ImpedanceGains, Robot
 from server.learning.validation import FloatArray
 
-AXES = ("x", "y", "z")
+#: Radius of the payload sphere [m]: its inertia is 2/5 m r^2, and it is visible in the viewer.
+PAYLOAD_RADIUS_M = 0.02
 
 
 @dataclass(frozen=True, eq=False)
 class ImpedancePlant:
     """``robot`` + ``gains`` (+ a point ``payload_kg`` at the end effector) as one MjModel.
 
-    Actuators, in order: the robot's M motors (ctrl = tau_f [N m]); 3 position actuators
-    on the end-effector site along the base axes (ctrl = p_d [m], force K_p e); 3 velocity
-    actuators (ctrl = p_dot_d [m/s], force K_d e_dot). Their generalized force is exactly
-    J^T (K_p e + K_d e_dot). For the batched engine K_n and the posture spring K_q become
-    joint damping and stiffness (unprojected, see sim/__init__).
-    Sensors, in order: end-effector position [m] and linear velocity [m/s] in the base frame,
-    and the total actuator torque per joint [N m].
+    The model's actuators are the robot's M torque motors alone: ctrl = tau_u of eq. 7 [N m].
+    The controller never sees the payload (it has no dynamic model); only the physics does.
     """
 
     robot: Robot
     gains: ImpedanceGains
     payload_kg: float = 0.0
-    #: True (batched engine): K_n as joint damping. False (online engine): the engine applies
-    #: the projected -N K_n q_dot of eq. 7 itself.
-    nullspace_as_joint_damping: bool = True
     model: mujoco.MjModel = field(init=False, repr=False)
+    law: ImpedanceLaw = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.payload_kg) or self.payload_kg < 0.0:
@@ -41,63 +36,21 @@ class ImpedancePlant:
         spec = self.robot.make_spec()
         if self.payload_kg > 0.0:
             ee = spec.site(self.robot.ee_site)
-            parent = ee.parent
-            load = parent.add_body(name="cmpdb_payload", pos=ee.pos)
-            r = 0.02  # a 2 cm sphere: inertia 2/5 m r^2, visible in the viewer
+            load = ee.parent.add_body(name="cmpdb_payload", pos=ee.pos)
             load.add_geom(
                 type=mujoco.mjtGeom.mjGEOM_SPHERE,
-                size=[r, 0, 0],
+                size=[PAYLOAD_RADIUS_M, 0, 0],
                 contype=0,
                 conaffinity=0,
                 rgba=[0.9, 0.6, 0.1, 1],
                 mass=self.payload_kg,
             )
-        # Position actuators first (ctrl = p_d), then velocity actuators (ctrl = p_dot_d).
-        for kind in ("kp", "kd"):
-            for k, axis in enumerate(AXES):
-                actuator = spec.add_actuator(
-                    name=f"cmpdb_{kind}_{axis}",
-                    trntype=mujoco.mjtTrn.mjTRN_SITE,
-                    target=self.robot.ee_site,
-                    refsite=self.robot.base_site,
-                    gear=np.eye(6)[k],
-                )
-                if kind == "kp":
-                    actuator.set_to_position(kp=self.gains.kp_n_per_m)
-                else:
-                    actuator.set_to_velocity(kv=self.gains.kd_ns_per_m)
-        site, ref = mujoco.mjtObj.mjOBJ_SITE, mujoco.mjtObj.mjOBJ_SITE
-        spec.add_sensor(
-            name="cmpdb_p",
-            type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
-            objtype=site,
-            objname=self.robot.ee_site,
-            reftype=ref,
-            refname=self.robot.base_site,
-        )
-        spec.add_sensor(
-            name="cmpdb_v",
-            type=mujoco.mjtSensor.mjSENS_FRAMELINVEL,
-            objtype=site,
-            objname=self.robot.ee_site,
-            reftype=ref,
-            refname=self.robot.base_site,
-        )
-        for name in self.robot.joint_names:
-            spec.add_sensor(
-                name=f"cmpdb_tau_{name}",
-                type=mujoco.mjtSensor.mjSENS_JOINTACTFRC,
-                objtype=mujoco.mjtObj.mjOBJ_JOINT,
-                objname=name,
-            )
         model = spec.compile()
-        if self.nullspace_as_joint_damping:
-            # K_n and the posture spring K_q (which holds the redundant joints of the iiwa
-            # against gravity) as joint properties, unprojected.
-            model.dof_damping[:] += self.gains.kn_nms_per_rad
-            model.jnt_stiffness[:] += self.gains.kq_nm_per_rad
-            model.qpos_spring[:] = self.robot.home_qpos
+        if model.nu != self.robot.dof or model.nv != self.robot.dof:
+            raise InvalidInputError("robot", f"{self.robot.name}: expects one motor per joint")
         object.__setattr__(self, "model", model)
+        law = ImpedanceLaw(self.gains, self.robot.home_qpos[: model.nv], self.robot.torque_limit_nm)
+        object.__setattr__(self, "law", law)
 
     @property
     def n_joints(self) -> int:
@@ -111,15 +64,9 @@ class ImpedancePlant:
     def ee_site_id(self) -> int:
         return int(mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, self.robot.ee_site))
 
-    def home_state(self) -> FloatArray:
-        """Full physics state at rest in the home posture. Shape (nstate,)."""
-        data = mujoco.MjData(self.model)
-        data.qpos[:] = self.robot.home_qpos
-        mujoco.mj_forward(self.model, data)
-        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-        state = np.empty(mujoco.mj_stateSize(self.model, spec))
-        mujoco.mj_getState(self.model, data, state, spec)
-        return state
+    @property
+    def ee_body_id(self) -> int:
+        return int(self.model.site_bodyid[self.ee_site_id])
 
     def home_ee_position_m(self) -> FloatArray:
         return self.robot.home_ee_position_m()

@@ -14,18 +14,18 @@ from server.learning.validation import FloatArray
 class ExecutionRecord:
     """One execution of L steps. Positions base frame [m]; torques [N m].
 
-    ``p_m``, ``p_dot_m_s`` Shape (L, 3) measured at step k (before its integration);
-    ``eps_nm`` Shape (L, M), the learning signal of eq. 13; ``tau_total_nm`` Shape (L, M)
-    the actuators' total joint torque; ``qpos`` Shape (L, nq).
+    ``p_m`` Shape (L, 3) measured at step k (before its integration; NaN when MuJoCo found
+    the simulation unstable); ``tau_total_nm`` Shape (L, M) the motor command of eq. 7 as
+    applied (clipped); ``qpos`` Shape (L, nq); ``w_end`` Shape (M, N) the TP weights at the
+    end of the execution (equal to the start's when it did not learn).
     """
 
     times_s: FloatArray
     p_d_m: FloatArray
     p_m: FloatArray
-    p_dot_m_s: FloatArray
     qpos: FloatArray
     tau_total_nm: FloatArray
-    eps_nm: FloatArray
+    w_end: FloatArray
 
     @cached_property
     def error_norm_m(self) -> FloatArray:
@@ -57,8 +57,8 @@ class ExecutionRecord:
     def is_finite(self) -> bool:
         return bool(
             np.all(np.isfinite(self.p_m))
-            and np.all(np.isfinite(self.eps_nm))
             and np.all(np.isfinite(self.tau_total_nm))
+            and np.all(np.isfinite(self.w_end))
         )
 
     def decimation(self, max_points: int = 200) -> FloatArray:

@@ -1,0 +1,61 @@
+"""The learning matrix on both robots: does the default learning converge on the movements
+users bring (server/learning/protocols/matrix.py), and in how many executions?
+
+Every movement is learned from a zero TP with the robot's defaults (exact engine, e_c = 1 mm
+mean error, at most 15 executions, the check of the converged TP included). A movement counts
+only where it is reachable (joint-limited IK along its path, protocols/reachability.py).
+
+Keys: ``learning_matrix_converged`` (fraction of reachable movements that met e_c within 15
+executions), ``learning_matrix_diverged`` (fraction that stopped as diverged),
+``learning_matrix_median_executions``, ``learning_matrix_max_executions`` (over the converged
+ones), ``learning_matrix_movements``; the same per robot with the robot's name appended; and
+``learning_matrix_rows``, one row per movement and robot.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import Any
+
+import numpy as np
+
+from server.learning.protocols.matrix import run_matrix
+from server.learning.protocols.reachability import reachable
+from server.learning.robots import load_robot
+from server.learning.sim.plan import ExecutionPlan
+
+ROBOTS = ("coman_arm", "iiwa14")
+
+
+def _summary(rows: list[dict[str, Any]]) -> dict[str, float]:
+    done = [r for r in rows if r["reachable"]]
+    executions = [r["executions"] for r in done if r["converged"]]
+    return {
+        "converged": sum(r["converged"] for r in done) / max(1, len(done)),
+        "diverged": sum(r["stop_reason"].startswith("diverged") for r in done) / max(1, len(done)),
+        "median_executions": float(np.median(executions)) if executions else float("nan"),
+        "max_executions": float(max(executions)) if executions else float("nan"),
+        "movements": float(len(done)),
+    }
+
+
+def run() -> dict[str, Any]:
+    os.environ.setdefault("MENAGERIE_ROOT", str(os.path.abspath("../shared/menagerie")))
+    every: list[dict[str, Any]] = []
+    figures: dict[str, Any] = {}
+    for name in ROBOTS:
+        robot = load_robot(name)
+        started = time.perf_counter()
+        rows = []
+        for row in run_matrix(robot):
+            plan = ExecutionPlan(row.movement.dmp(robot), robot.timestep_s)
+            rows.append({"robot": name, "reachable": reachable(robot, plan.p_d_m), **row.to_dict()})
+        figures[f"learning_matrix_s_{name}"] = time.perf_counter() - started
+        for key, value in _summary(rows).items():
+            figures[f"learning_matrix_{key}_{name}"] = value
+        every.extend(rows)
+    for key, value in _summary(every).items():
+        figures[f"learning_matrix_{key}"] = value
+    figures["learning_matrix_rows"] = every
+    return figures

@@ -1,0 +1,124 @@
+"""The learning matrix: a spread of the movements users bring, not one protocol.
+
+Durations 0.3-5 s, amplitudes 2-25 cm, 3-D directions (z included), curved paths through a
+via point, demonstrations sampled at 100 Hz to 1 kHz or non-uniformly, payloads 0-1.5 kg.
+Every movement starts at the robot's home end-effector position. ``run_matrix`` learns them
+all (side by side where they share a payload) and returns one row per movement.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from server.learning.dmp import Dmp
+from server.learning.learner import IterationLog, LearningConfig, LearningResult, learn
+from server.learning.protocols.setup import make_engine, min_jerk
+from server.learning.robots import Robot
+from server.learning.sim.plan import ExecutionPlan
+from server.learning.validation import FloatArray
+
+
+@dataclass(frozen=True)
+class Movement:
+    """A demonstration to learn: ``offset_m`` Shape (3,) from home, ``via_m`` an optional
+    Shape (3,) point (from home) passed at mid-time, sampled at ``rate_hz`` (``jitter`` > 0:
+    non-uniform sample times, each moved by up to ``jitter`` of a period)."""
+
+    name: str
+    offset_m: tuple[float, float, float]
+    duration_s: float = 1.0
+    via_m: tuple[float, float, float] | None = None
+    rate_hz: float = 1000.0
+    jitter: float = 0.0
+    payload_kg: float = 0.0
+
+    def demonstration(self, home_m: FloatArray, seed: int = 0) -> tuple[FloatArray, FloatArray]:
+        """(times [s] Shape (n,), positions [m] Shape (n, 3)) of the demonstration."""
+        n = round(self.duration_s * self.rate_hz)
+        times = np.linspace(0.0, self.duration_s, n + 1)
+        if self.jitter > 0.0:
+            rng = np.random.default_rng(seed)
+            inner = times[1:-1] + rng.uniform(-self.jitter, self.jitter, n - 1) / self.rate_hz
+            times = np.concatenate([[0.0], np.sort(inner), [self.duration_s]])
+        goal = home_m + np.asarray(self.offset_m)
+        if self.via_m is None:
+            return times, min_jerk(times, self.duration_s, home_m, goal)
+        # A min-jerk line plus a bump sin^2(pi u) that reaches the via point at mid-time:
+        # the path bends through it without stopping, and starts and ends at rest.
+        via = home_m + np.asarray(self.via_m)
+        u = np.clip(times / self.duration_s, 0.0, 1.0)[:, None]
+        straight = min_jerk(times, self.duration_s, home_m, goal)
+        return times, straight + np.sin(np.pi * u) ** 2 * (via - 0.5 * (home_m + goal))
+
+    def dmp(self, robot: Robot) -> Dmp:
+        return Dmp.fit(*self.demonstration(robot.home_ee_position_m()))
+
+
+def movements() -> tuple[Movement, ...]:
+    """The matrix. Amplitudes stay inside both arms' workspaces from their home postures."""
+    return (
+        Movement("reach 1 s x +14 cm", (0.14, 0.0, 0.0)),
+        Movement("reach 1 s y -14 cm", (0.0, -0.14, 0.0)),
+        Movement("reach 0.3 s 5 cm", (0.035, 0.035, 0.0), duration_s=0.3),
+        Movement("reach 0.5 s 10 cm", (-0.07, 0.07, 0.0), duration_s=0.5),
+        Movement("reach 2 s 14 cm", (0.1, -0.1, 0.0), duration_s=2.0),
+        Movement("reach 3 s 14 cm", (0.0, 0.14, 0.0), duration_s=3.0),
+        Movement("reach 5 s 14 cm", (0.1, 0.1, 0.0), duration_s=5.0),
+        Movement("reach 1 s 2 cm", (0.0, 0.02, 0.0)),
+        Movement("reach 1.5 s 25 cm", (0.0, -0.25, 0.0), duration_s=1.5),
+        Movement("3-D 1 s up 10 cm", (0.0, 0.0, 0.10)),
+        Movement("3-D 2 s down-out 12 cm", (0.07, -0.07, -0.07), duration_s=2.0),
+        Movement("3-D 3 s slow 15 cm", (0.1, 0.05, 0.1), duration_s=3.0),
+        Movement("arc 1 s via side", (0.14, 0.0, 0.0), via_m=(0.07, 0.06, 0.0)),
+        Movement("arc 2 s via up", (0.0, 0.14, 0.0), duration_s=2.0, via_m=(0.0, 0.07, 0.08)),
+        Movement("demo 100 Hz 1 s", (0.1, 0.1, 0.0), rate_hz=100.0),
+        Movement("demo 250 Hz 2 s", (-0.1, 0.0, 0.05), duration_s=2.0, rate_hz=250.0),
+        Movement("demo non-uniform 1 s", (0.0, -0.1, 0.05), rate_hz=500.0, jitter=0.4),
+        Movement("payload 0.5 kg 1 s", (0.14, 0.0, 0.0), payload_kg=0.5),
+        Movement("payload 1 kg 2 s", (0.0, 0.14, 0.0), duration_s=2.0, payload_kg=1.0),
+        Movement("payload 1.5 kg 1 s", (0.1, -0.1, 0.0), payload_kg=1.5),
+    )
+
+
+@dataclass(frozen=True)
+class MatrixRow:
+    movement: Movement
+    result: LearningResult
+
+    def to_dict(self) -> dict[str, Any]:
+        r = self.result
+        return {
+            "movement": self.movement.name,
+            "converged": r.converged,
+            "executions": r.executions,
+            "iterations": r.iterations,
+            "initial_mean_error_mm": r.trace[0].mean_error_m * 1e3,
+            "final_mean_error_mm": r.final.mean_error_m * 1e3,
+            "stop_reason": r.stop_reason,
+        }
+
+
+def run_matrix(
+    robot: Robot,
+    selection: Sequence[Movement] | None = None,
+    *,
+    engine: str = "exact",
+    config: LearningConfig | None = None,
+    nthread: int = 1,
+    iter_callback: Callable[[int, int, IterationLog], None] | None = None,
+) -> list[MatrixRow]:
+    """Learn every movement from a zero TP; movements of one payload share a batch."""
+    chosen = tuple(selection) if selection is not None else movements()
+    rows: dict[int, MatrixRow] = {}
+    for payload in sorted({m.payload_kg for m in chosen}):
+        members = [i for i, m in enumerate(chosen) if m.payload_kg == payload]
+        plans = [ExecutionPlan(chosen[i].dmp(robot), robot.timestep_s) for i in members]
+        with make_engine(robot, engine, payload_kg=payload, nthread=nthread) as sim:
+            results = learn(sim, plans, config=config, iter_callback=iter_callback)
+        for i, result in zip(members, results, strict=True):
+            rows[i] = MatrixRow(chosen[i], result)
+    return [rows[i] for i in range(len(chosen))]

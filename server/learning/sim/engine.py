@@ -1,0 +1,193 @@
+"""The exact engine: eq. 7 and eq. 10-13 at every control step, for a batch of movements.
+
+Per step k and simulation b: read q, q_dot, p and J at the state of step k, compute the
+TP's torque tau_f(s_k) from the current weights (eq. 8), the eq. 7 command (clipped to the
+motors), and apply it for one MuJoCo step; then eps(k) (eq. 13) updates the weights
+(eq. 10) with the covariance of eq. 11. The weights therefore change within an execution,
+as in the paper. All B simulations share one numpy call per term and step, and MuJoCo steps
+them on a thread pool (``mujoco.batch.Batch``).
+
+Two backends run the same loop: ``batch`` (mujoco.batch, the default) and ``reference``
+(one MjData per simulation, mj_step / mj_kinematics / mj_jacSite), so a test can check the
+batched path against plain MuJoCo.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from mujoco.batch import Batch
+
+from server.learning.controller import LearningGains
+from server.learning.errors import InvalidInputError
+from server.learning.rls import RecursiveRegression
+from server.learning.sim.plan import ExecutionPlan
+from server.learning.sim.plant import ImpedancePlant
+from server.learning.sim.record import ExecutionRecord
+from server.learning.sim.steppers import BatchStepper, LoopStepper, Stepper
+from server.learning.tp import TorquePrimitive
+
+BACKENDS = ("batch", "reference")
+
+
+class ExactEngine:
+    """Runs B executions per call, step by step. A context manager (owns MuJoCo batches).
+
+    ``plant``: the robot model and its eq. 7 law; ``learning``: alpha_t, beta_t of eq. 13.
+    Plans of different lengths L are run as separate batches.
+    """
+
+    def __init__(
+        self,
+        plant: ImpedancePlant,
+        learning: LearningGains,
+        *,
+        nthread: int = 1,
+        backend: str = "batch",
+    ) -> None:
+        if backend not in BACKENDS:
+            raise InvalidInputError("backend", f"must be one of {BACKENDS}, got {backend!r}")
+        rot = plant.robot.base_pose[1]
+        if not np.allclose(rot, np.eye(3)) or not np.allclose(plant.robot.base_pose[0], 0.0):
+            raise InvalidInputError("robot", "the engine needs the base frame at the world origin")
+        model = plant.model
+        limited = model.actuator_ctrllimited.astype(bool)
+        ranges = model.actuator_ctrlrange
+        if not (
+            limited.all()
+            and np.allclose(ranges[:, 1], plant.law.tau_max_nm)
+            and np.allclose(ranges[:, 0], -plant.law.tau_max_nm)
+        ):
+            raise InvalidInputError("robot", "every motor needs ctrlrange = +-its torque limit")
+        self.plant = plant
+        self.learning = learning
+        self.nthread = max(1, int(nthread))
+        self.backend = backend
+        self._steppers: dict[int, Stepper] = {}
+
+    def close(self) -> None:
+        self._steppers.clear()
+
+    def __enter__(self) -> ExactEngine:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def execute(
+        self, plans: Sequence[ExecutionPlan], tps: Sequence[TorquePrimitive]
+    ) -> list[ExecutionRecord]:
+        """Execute each plan once with its TP fixed (no learning)."""
+        if len(plans) != len(tps):
+            raise InvalidInputError("tps", "needs one TP per plan")
+        regressions = [RecursiveRegression(tp.w) for tp in tps]
+        return self.run(plans, regressions, [False] * len(plans))
+
+    def run(
+        self,
+        plans: Sequence[ExecutionPlan],
+        regressions: Sequence[RecursiveRegression],
+        learn: Sequence[bool],
+    ) -> list[ExecutionRecord]:
+        """Execute each plan from the home posture; where ``learn``, eq. 10-11 update its
+        regression's weights (and covariances) at every step. Returns one record per plan."""
+        if not (len(plans) == len(regressions) == len(learn)) or not plans:
+            raise InvalidInputError("plans", "needs one regression and flag per plan, >= 1 plan")
+        M = self.plant.n_joints
+        for plan, regression in zip(plans, regressions, strict=True):
+            if regression.w.shape != (M, plan.n_basis):
+                raise InvalidInputError(
+                    "tp.w", f"expected shape {(M, plan.n_basis)}, got {regression.w.shape}"
+                )
+            if not np.isclose(plan.dt_s, self.plant.timestep_s):
+                raise InvalidInputError("plan.dt_s", "plans run at the model's timestep")
+        groups: dict[int, list[int]] = {}
+        for i, plan in enumerate(plans):
+            groups.setdefault(plan.n_steps, []).append(i)
+        records: list[ExecutionRecord | None] = [None] * len(plans)
+        for members in groups.values():
+            out = self._run_group(
+                [plans[i] for i in members],
+                [regressions[i] for i in members],
+                np.array([bool(learn[i]) for i in members]),
+            )
+            for i, record in zip(members, out, strict=True):
+                records[i] = record
+        return [r for r in records if r is not None]
+
+    def _stepper(self, nsim: int) -> Stepper:
+        if nsim not in self._steppers:
+            if self.backend == "batch":
+                batch = Batch(self.plant.model, nsim, self.nthread, persistent=True)
+                self._steppers[nsim] = BatchStepper(self.plant, batch)
+            else:
+                self._steppers[nsim] = LoopStepper(self.plant, nsim)
+        return self._steppers[nsim]
+
+    def _run_group(
+        self,
+        plans: list[ExecutionPlan],
+        regressions: list[RecursiveRegression],
+        learn: np.ndarray,
+    ) -> list[ExecutionRecord]:
+        B, L = len(plans), plans[0].n_steps
+        model, law, gains = self.plant.model, self.plant.law, self.learning
+        dt = self.plant.timestep_s
+        M, N = self.plant.n_joints, plans[0].n_basis
+        if any(plan.n_basis != N for plan in plans):
+            raise InvalidInputError("plans", "a batch shares one number of TP bases")
+        # Everything that does not depend on the state is laid out before the loop.
+        p_d = np.stack([plan.p_d_m for plan in plans], axis=1)  # (L, B, 3)
+        p_dot_d = np.stack([plan.p_dot_d_m_s for plan in plans], axis=1)
+        p_ddot_d = np.stack([plan.p_ddot_d_m_s2 for plan in plans], axis=1)
+        psi_n = np.stack([plan.psi_normalized for plan in plans], axis=1)[..., None]  # (L,B,N,1)
+        # Eq. 11 does not see the error: its covariance path, hence psi_i P_i(t+1) of eq. 10,
+        # is known for the whole execution (rls.py). Zero where a movement does not learn.
+        step_gain = np.zeros((L, B, 1, N))
+        for b in np.flatnonzero(learn):
+            step_gain[:, b, 0, :] = regressions[b].shared_iteration_gains(
+                plans[b].schedule(regressions[b].lam)
+            )
+        W = np.stack([regression.w for regression in regressions])  # (B, M, N), in place
+        signal = gains if learn.any() else None
+        ki = law.gains.ki != 0.0
+        p_rec = np.empty((L, B, 3))
+        q_rec = np.empty((L, B, model.nq))
+        tau_rec = np.empty((L, B, M))
+        stepper = self._stepper(B)
+        stepper.reset()
+        p_dot_prev = np.zeros((B, 3))
+        with np.errstate(all="ignore"):  # a diverging simulation is reported, not raised
+            for k in range(L):
+                q, q_dot, p, J = stepper.observe()
+                p_dot = np.matmul(J, q_dot[:, :, None])[:, :, 0]
+                e = p_d[k] - p
+                e_dot = p_dot_d[k] - p_dot
+                tau_f = np.matmul(W, psi_n[k])[:, :, 0]  # eq. 8 with w(k)
+                e_ddot = None
+                if ki:  # the acceleration of step k is not known before its torque
+                    e_ddot = p_ddot_d[k] - (p_dot - p_dot_prev) / dt
+                    p_dot_prev = p_dot
+                # The motors clamp ctrl to +-tau_max in MuJoCo (checked in __init__): the
+                # recorded command is saturated once after the loop, the same numbers.
+                tau, eps = law.command(J, e, e_dot, q, q_dot, tau_f, e_ddot, signal)
+                p_rec[k], q_rec[k], tau_rec[k] = p, q, tau
+                stepper.apply(tau)
+                if eps is not None:  # eq. 10: w(k+1) = w(k) + psi P(k+1) eps(k)
+                    W += eps[:, :, None] * step_gain[k]
+        tau_rec = law.saturate(tau_rec)
+        failed = stepper.failed()
+        for b in np.flatnonzero(learn):
+            regressions[b].w = W[b].copy()
+        return [
+            ExecutionRecord(
+                times_s=plan.times_s,
+                p_d_m=plan.p_d_m,
+                p_m=p_rec[:, b] if not failed[b] else np.full((L, 3), np.nan),
+                qpos=q_rec[:, b],
+                tau_total_nm=tau_rec[:, b],
+                w_end=W[b].copy(),
+            )
+            for b, plan in enumerate(plans)
+        ]
