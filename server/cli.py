@@ -25,7 +25,7 @@ def serve(
     import uvicorn
 
     from server.api.main import create_app
-    from server.settings import VAR_DIR, Settings
+    from server.settings import VAR_DIR, Settings, redacted_url
 
     overrides = {
         key: value
@@ -44,7 +44,7 @@ def serve(
     base = f"http://{settings.host}:{settings.port}"
     console.print(f"[bold]cmpdb[/bold] API      {base}/api/v1")
     console.print(f"           API docs {base}/api/v1/docs")
-    console.print(f"           database {settings.database_url}")
+    console.print(f"           database {redacted_url(settings.database_url)}")
     uvicorn.run(api_app, host=settings.host, port=settings.port, log_level="info")
 
 
@@ -60,14 +60,14 @@ def db_upgrade(
     """Bring the database schema up to date (the service also does it at start)."""
     from db.engine import Database
     from db.migrate import current_revision, upgrade
-    from server.settings import Settings
+    from server.settings import Settings, redacted_url
 
     settings = Settings(database_url=database_url) if database_url else Settings()
     database = Database.connect(settings.database_url)
     try:
         upgrade(database.engine, revision)
         reached = current_revision(database.engine)
-        console.print(f"database {settings.database_url} at revision {reached}")
+        console.print(f"database {redacted_url(settings.database_url)} at revision {reached}")
     finally:
         database.close()
 

@@ -25,7 +25,7 @@ def worker(
     from db.engine import Database
     from db.migrate import upgrade
     from server.jobs.distributed import run_worker
-    from server.settings import Settings
+    from server.settings import Settings, redacted_url
 
     url = database_url or Settings().database_url
     database = Database.connect(url)
@@ -33,5 +33,5 @@ def worker(
         upgrade(database.engine)
     finally:
         database.close()
-    console.print(f"cmpdb worker on {url} (concurrency {concurrency})")
+    console.print(f"cmpdb worker on {redacted_url(url)} (concurrency {concurrency})")
     run_worker(url, concurrency=concurrency, wait=not burst)

@@ -31,6 +31,17 @@ class Settings(BaseSettings):
     job_workers: int = 2
 
 
+def redacted_url(url: str) -> str:
+    """``url`` with any password replaced by ``***``: what logs, output and errors show."""
+    from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import ArgumentError
+
+    try:
+        return make_url(url).render_as_string(hide_password=True)
+    except ArgumentError:  # not a URL SQLAlchemy reads: show its scheme only
+        return url.split("://", 1)[0] + "://***" if "://" in url else "***"
+
+
 @lru_cache
 def get_settings() -> Settings:
     return Settings()

@@ -91,3 +91,21 @@ def test_cli_db_upgrade_creates_the_schema(tmp_path) -> None:
         )
     finally:
         database.close()
+
+
+def test_urls_are_printed_with_the_password_hidden(db_url: str) -> None:
+    from sqlalchemy.engine import make_url
+
+    from server.settings import redacted_url
+
+    assert redacted_url("postgresql+psycopg://ann:s3cret@db:5432/cmp") == (
+        "postgresql+psycopg://ann:***@db:5432/cmp"
+    )
+    assert "s3cret" not in redacted_url("not a url://ann:s3cret@x")
+    if db_url.startswith("sqlite"):
+        return
+    # PostgreSQL here trusts local connections, so a password in the URL is accepted.
+    with_password = make_url(db_url).set(password="s3cret-pw").render_as_string(False)
+    result = CliRunner().invoke(cli, ["db", "upgrade", "--database-url", with_password])
+    assert result.exit_code == 0, result.output
+    assert "s3cret-pw" not in result.output and "***" in result.output

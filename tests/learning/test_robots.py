@@ -52,6 +52,13 @@ def test_missing_menagerie_model_says_how_to_get_it(monkeypatch: pytest.MonkeyPa
         with pytest.raises(ModelUnavailableError, match="MENAGERIE_ROOT") as info:
             load_robot("iiwa14")
         assert "download" in str(info.value)
+        # Remembered: the next call answers with the same error and tries nothing again.
+        import server.learning.robots.registry as registry
+
+        monkeypatch.setitem(registry._FACTORIES, "iiwa14", lambda: pytest.fail("retried"))
+        with pytest.raises(ModelUnavailableError) as again:
+            load_robot("iiwa14")
+        assert again.value is info.value
     finally:
         clear_robot_cache()  # later tests load the real model again
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from server.learning.errors import InvalidInputError
+from server.learning.errors import InvalidInputError, ModelUnavailableError
 from server.learning.robots.coman_arm import make_coman_arm
 from server.learning.robots.iiwa14 import make_iiwa14
 from server.learning.robots.robot import Robot
@@ -14,6 +14,9 @@ _FACTORIES: dict[str, Callable[[], Robot]] = {
     "iiwa14": make_iiwa14,
 }
 _CACHE: dict[str, Robot] = {}
+#: Robots whose model could not be loaded, with why: a missing Menagerie download is not
+#: retried on every request (each try would attempt the download again).
+_FAILED: dict[str, ModelUnavailableError] = {}
 
 
 def list_robots() -> list[str]:
@@ -31,11 +34,18 @@ def load_robot(name: str) -> Robot:
         raise InvalidInputError(
             "robot", f"unknown robot {name!r}; known: {', '.join(list_robots())}"
         )
+    if name in _FAILED:
+        raise _FAILED[name]
     if name not in _CACHE:
-        _CACHE[name] = _FACTORIES[name]()
+        try:
+            _CACHE[name] = _FACTORIES[name]()
+        except ModelUnavailableError as exc:
+            _FAILED[name] = exc
+            raise
     return _CACHE[name]
 
 
 def clear_robot_cache() -> None:
-    """Forget loaded robots (e.g. after changing MENAGERIE_ROOT)."""
+    """Forget loaded robots and remembered failures (e.g. after changing MENAGERIE_ROOT)."""
     _CACHE.clear()
+    _FAILED.clear()

@@ -1,0 +1,70 @@
+"""The learning matrix's slow cases, the movements' reachability, and demonstrations whose
+sampling never reaches the simulation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from server.learning.errors import InvalidInputError
+from server.learning.protocols.matrix import Movement, movements, run_matrix
+from server.learning.protocols.reachability import reachable
+from server.learning.protocols.setup import make_engine
+from server.learning.robots import load_robot
+from server.learning.sim.plan import ExecutionPlan
+from tests.utils import iiwa_or_skip
+
+BY_NAME = {m.name: m for m in movements()}
+#: The slowest rows of `make bench`'s learning matrix and their measured executions (the
+#: fixed-TP check included): coman_arm 8, 7, 7, 6, 6; iiwa14 4 each.
+SLOW = {
+    "coman_arm": (
+        "3-D 1 s up 10 cm",
+        "reach 1 s y -14 cm",
+        "demo non-uniform 1 s",
+        "payload 1.5 kg 1 s",
+        "reach 1.5 s 25 cm",
+    ),
+    "iiwa14": ("payload 1.5 kg 1 s", "reach 1.5 s 25 cm", "demo non-uniform 1 s"),
+}
+MAX_EXECUTIONS = {"coman_arm": 10, "iiwa14": 6}
+
+
+@pytest.mark.parametrize("name", ["coman_arm", "iiwa14"])
+def test_slow_matrix_movements_converge(name: str) -> None:
+    robot = load_robot(name) if name == "coman_arm" else iiwa_or_skip()
+    rows = run_matrix(robot, [BY_NAME[m] for m in SLOW[name]])
+    for row in rows:
+        result = row.result
+        assert result.converged, f"{row.movement.name}: {result.stop_reason}"
+        assert result.executions <= MAX_EXECUTIONS[name], row.movement.name
+        assert result.final.mean_error_m < 1e-3  # e_c: 1 mm mean, TP fixed
+        assert result.trace[0].mean_error_m > 2.5e-3  # it had something to learn
+
+
+def test_every_matrix_movement_is_reachable_and_a_far_one_is_not() -> None:
+    coman = load_robot("coman_arm")
+    for movement in movements():
+        plan = ExecutionPlan(movement.dmp(coman), coman.timestep_s)
+        assert reachable(coman, plan.p_d_m), movement.name
+    # 25 cm diagonally forward needs coman's elbow straighter than its limit.
+    far = Movement("far", (0.15, 0.2, 0.0), duration_s=1.5)
+    assert not reachable(coman, ExecutionPlan(far.dmp(coman), coman.timestep_s).p_d_m)
+
+
+def test_demonstration_sampling_never_reaches_the_simulation() -> None:
+    """100 Hz, 1 kHz and jittered demonstrations of one movement give plans at the model's
+    1 ms step with the same L and nearly the same path; a plan at another step is refused."""
+    robot = load_robot("coman_arm")
+    base = Movement("m", (0.1, 0.05, 0.0))
+    plans = [
+        ExecutionPlan(Movement("m", base.offset_m, rate_hz=rate, jitter=j).dmp(robot), 0.001)
+        for rate, j in ((100.0, 0.0), (1000.0, 0.0), (400.0, 0.4))
+    ]
+    assert {plan.n_steps for plan in plans} == {1000}
+    for plan in plans[1:]:
+        assert np.abs(plan.p_d_m - plans[0].p_d_m).max() < 5e-4  # m: the fits agree
+    coarse = ExecutionPlan(plans[0].dmp, 0.01)
+    with make_engine(robot) as engine, pytest.raises(InvalidInputError) as info:
+        engine.execute([coarse], [coarse.zero_tp(robot.dof)])
+    assert info.value.field == "plan.dt_s"
