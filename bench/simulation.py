@@ -1,13 +1,17 @@
 """Simulator-speed figures of the exact engine (eq. 7 + eq. 10-13 every control step).
 
 raw_steps_per_s: a bare Python loop of mj_step on the coman_arm model replaying the motor
-torques that a learning execution of a 1 s reach commanded: the simulator's own rate as
-Python sees it, on the same motion (MuJoCo's cost depends on it: friction-loss constraints).
-exact_steps_per_s_<B>: aggregate controlled steps per second of B reaches learned side by
-side on one thread (execution + per-step regression). exact_ratio: B = 8 over raw;
-exact_ratio_32: B = 32; exact_single_ratio: B = 1. exact_2thread_speedup: B = 8 on two
-threads against one. Every figure is the best of interleaved repeats, so that a burst of
-load from other tenants of this shared machine hits each side alike.
+torques that the learning executions of the 8 reaches of the reach protocol commanded: the
+simulator's own rate as Python sees it, on the same motions (MuJoCo's cost depends on them:
+friction-loss constraints). exact_steps_per_s_<B>: aggregate controlled steps per second of
+B reaches learned side by side on one thread (execution + per-step regression).
+exact_ratio: B = 8 over raw; exact_ratio_32: B = 32; exact_single_ratio: B = 1.
+exact_2thread_speedup: B = 8 on two threads against one (wall time).
+
+This machine is shared and its speed drifts by 2x over seconds, so every timed unit is
+short (one execution of each kind), the kinds alternate, and each figure is the best of
+REPEATS: a burst of load hits every side alike and the best times are the undisturbed ones.
+CPU time of this process is used except for the two-thread run (whose CPU time counts both).
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ from server.learning.robots import load_robot
 from server.learning.sim.engine import ExactEngine
 from server.learning.sim.plan import ExecutionPlan
 
-REPEATS = 7
+REPEATS = 25
 BATCHES = (1, 8, 32)
 
 
@@ -41,22 +45,25 @@ def _learning_run(engine: ExactEngine, plans: list[ExecutionPlan]) -> Callable[[
 def run() -> dict[str, float]:
     robot = load_robot("coman_arm")
     plans = {
-        b: plans_for(robot, [reach_dmp(robot, o) for o in reach_offsets_m(b)]) for b in BATCHES
+        b: plans_for(robot, [reach_dmp(robot, offset) for offset in reach_offsets_m(b)])
+        for b in BATCHES
     }
     n_steps = plans[1][0].n_steps
     engines = {b: make_engine(robot, nthread=1) for b in BATCHES}
     engines[-8] = make_engine(robot, nthread=2)
     plans[-8] = plans[8]
-    (record,) = engines[1].run(plans[1], [RecursiveRegression(np.zeros((robot.dof, 30)))], [True])
-    torques = record.tau_total_nm
-    model = engines[1].plant.model
+    records = _learning_run(engines[8], plans[8])()
+    torques = [record.tau_total_nm for record in records]  # type: ignore[attr-defined]
+    model = engines[8].plant.model
     data = mujoco.MjData(model)
+    home = int(model.key("home").id)
 
-    def raw() -> None:
-        mujoco.mj_resetDataKeyframe(model, data, 0)
-        for k in range(n_steps):
-            data.ctrl[:] = torques[k]
-            mujoco.mj_step(model, data)
+    def raw() -> None:  # the 8 motions, one after another: as many steps as exact B = 8
+        for tau in torques:
+            mujoco.mj_resetDataKeyframe(model, data, home)
+            for k in range(n_steps):
+                data.ctrl[:] = tau[k]
+                mujoco.mj_step(model, data)
 
     work: dict[int, Callable[[], object]] = {0: raw}
     work.update({b: _learning_run(engines[b], plans[b]) for b in engines})
@@ -64,7 +71,6 @@ def run() -> dict[str, float]:
     try:
         for _ in range(REPEATS):
             for key, job in work.items():
-                # Wall time for the two-thread run (its CPU time counts both threads).
                 clock = time.perf_counter if key < 0 else time.process_time
                 started = clock()
                 job()
@@ -72,7 +78,7 @@ def run() -> dict[str, float]:
     finally:
         for engine in engines.values():
             engine.close()
-    raw_rate = n_steps / best[0]
+    raw_rate = 8 * n_steps / best[0]
     rate = {b: n_steps * len(plans[b]) / best[b] for b in engines}
     figures = {"raw_steps_per_s": raw_rate}
     for b in BATCHES:

@@ -12,6 +12,14 @@ from server.cli_learning import register as register_learning
 
 app = typer.Typer(help="cmpdb: learn, store and generalize Compliant Movement Primitives.")
 console = Console()
+LogLevelOpt = Annotated[
+    str | None,
+    typer.Option(help="Log level: DEBUG, INFO, WARNING, ERROR (default: CMPDB_LOG_LEVEL or INFO)."),
+]
+LogJsonOpt = Annotated[
+    bool | None,
+    typer.Option("--log-json/--log-text", help="One JSON object per log line (CMPDB_LOG_JSON)."),
+]
 
 
 @app.command()
@@ -20,11 +28,14 @@ def serve(
     port: Annotated[int | None, typer.Option(help="API port.")] = None,
     database_url: Annotated[str | None, typer.Option(help="SQLAlchemy database URL.")] = None,
     viewer_port: Annotated[int | None, typer.Option(help="Port of the live 3D view.")] = None,
+    log_level: LogLevelOpt = None,
+    log_json: LogJsonOpt = None,
 ) -> None:
     """Start the REST service (what `make run` calls)."""
     import uvicorn
 
     from server.api.main import create_app
+    from server.logs import configure_logging
     from server.settings import VAR_DIR, Settings, redacted_url
 
     overrides = {
@@ -34,10 +45,13 @@ def serve(
             "port": port,
             "database_url": database_url,
             "viewer_port": viewer_port,
+            "log_level": log_level.upper() if log_level else None,
+            "log_json": log_json,
         }.items()
         if value is not None
     }
     settings = Settings(**overrides)  # type: ignore[arg-type]
+    configure_logging(settings.log_level, json=settings.log_json)
     if settings.database_url.startswith("sqlite:///"):
         VAR_DIR.mkdir(exist_ok=True)
     api_app = create_app(settings)
@@ -45,7 +59,15 @@ def serve(
     console.print(f"[bold]cmpdb[/bold] API      {base}/api/v1")
     console.print(f"           API docs {base}/api/v1/docs")
     console.print(f"           database {redacted_url(settings.database_url)}")
-    uvicorn.run(api_app, host=settings.host, port=settings.port, log_level="info")
+    # Our logging configuration, not uvicorn's; the request middleware logs each request.
+    uvicorn.run(
+        api_app,
+        host=settings.host,
+        port=settings.port,
+        log_config=None,
+        log_level=settings.log_level.lower(),
+        access_log=False,
+    )
 
 
 db_app = typer.Typer(help="The CMP database: schema migrations.")

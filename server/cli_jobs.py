@@ -20,14 +20,27 @@ def worker(
     ] = None,
     concurrency: Annotated[int, typer.Option(help="Jobs run at once by this process.")] = 1,
     burst: Annotated[bool, typer.Option(help="Exit when the queue is empty.")] = False,
+    log_level: Annotated[
+        str | None, typer.Option(help="Log level (default: CMPDB_LOG_LEVEL or INFO).")
+    ] = None,
+    log_json: Annotated[
+        bool | None,
+        typer.Option("--log-json/--log-text", help="One JSON object per log line."),
+    ] = None,
 ) -> None:
     """Take learning jobs from the PostgreSQL queue until stopped."""
     from db.engine import Database
     from db.migrate import upgrade
     from server.jobs.distributed import run_worker
+    from server.logs import configure_logging
     from server.settings import Settings, redacted_url
 
-    url = database_url or Settings().database_url
+    settings = Settings()
+    configure_logging(
+        (log_level or settings.log_level).upper(),
+        json=settings.log_json if log_json is None else log_json,
+    )
+    url = database_url or settings.database_url
     database = Database.connect(url)
     try:
         upgrade(database.engine)

@@ -29,6 +29,10 @@ class Settings(BaseSettings):
     job_runner: Literal["embedded", "procrastinate", "none"] = "embedded"
     #: Worker processes of the embedded runner.
     job_workers: int = 2
+    #: Level of the service's logs (DEBUG, INFO, WARNING, ERROR), and one JSON object per
+    #: line instead of text.
+    log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL"] = "INFO"
+    log_json: bool = False
 
 
 def redacted_url(url: str) -> str:

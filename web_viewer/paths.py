@@ -16,7 +16,11 @@ BLUE = (30, 90, 230)
 GREY = (150, 150, 150)
 BLACK = (0, 0, 0)
 #: Line widths [px] and dot size [m]: widths in screen units stay legible at any zoom.
-THIN_PX, CURRENT_PX, LEARNED_PX = 1.5, 4.0, 8.0
+THIN_PX, CURRENT_PX, LEARNED_PX = 1.5, 5.0, 8.0
+#: The learned line while another iteration is picked: thinner than the picked blue one, so
+#: an iteration that tracks nearly as well (per-step learning improves the very first
+#: execution) still shows on top of it.
+LEARNED_BEHIND_PX = 2.5
 DOT_M = 0.003
 #: Spacing of the desired path's dots [m]: 3x their size, so they read as dotted, not a line.
 DOT_SPACING_M = 3.0 * DOT_M
@@ -87,5 +91,6 @@ class PathLayer:
             )
             self.drawn.add("desired")
             self._lines("earlier", list(earlier), GREY, THIN_PX)
-            self._lines("learned", [] if learned is None else [learned], BLACK, LEARNED_PX)
+            learned_px = LEARNED_PX if current is None else LEARNED_BEHIND_PX
+            self._lines("learned", [] if learned is None else [learned], BLACK, learned_px)
             self._lines("current", [] if current is None else [current], BLUE, CURRENT_PX)

@@ -208,6 +208,28 @@ def interrupt_running(session: Session, *, worker_prefix: str = "embedded:") -> 
     return [record.id for record in rows]
 
 
+def take_over(session: Session, *, job_id: int, worker: str) -> bool:
+    """A job running on ``worker``, which stopped heartbeating, back to queued with
+    ``resume``: the next worker to claim it goes on from its persisted iterations. False if
+    the job is no longer running there (finished, or already taken over)."""
+    record = session.scalar(
+        select(JobRecord)
+        .where(
+            JobRecord.id == job_id,
+            JobRecord.status == JobStatus.RUNNING.value,
+            JobRecord.worker == worker,
+        )
+        .with_for_update()
+    )
+    if record is None:
+        return False
+    _set_status(record, JobStatus.QUEUED)
+    record.params = {**record.params, "resume": True}
+    record.worker = None
+    session.flush()
+    return True
+
+
 def requeue(session: Session, *, job_id: int) -> JobRecord:
     """An interrupted job back to queued (resume), keeping its iterations."""
     record = get_job(session, job_id=job_id)

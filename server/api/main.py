@@ -16,6 +16,7 @@ from server.api.body_limit import BodyLimitMiddleware
 from server.api.cache import PublicJsonCache
 from server.api.catalog import RobotCatalog, RobotRegistry
 from server.api.errors import install_problem_handlers
+from server.api.request_log import RequestIdMiddleware
 from server.api.routes import cmps, generalize, health, jobs, robots, root, transfer
 from server.jobs.runners import JobRunner, make_runner
 from server.jobs.viewer_process import start_viewer_process
@@ -36,7 +37,7 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         log.warning("jobs interrupted by the last shutdown: %s (POST .../resume)", interrupted)
     view = await run_in_threadpool(start_viewer_process, app.state.settings)
     app.state.viewer_url = None if view is None else view.url
-    logging.getLogger("uvicorn.error").info("live view: %s", app.state.viewer_url or "off")
+    log.info("live view: %s", app.state.viewer_url or "off")
     try:
         yield
     finally:
@@ -66,6 +67,7 @@ def create_app(
     app.state.gpr_cache = GprCache()  # fitted GPR models per (robot, query space, version)
     install_problem_handlers(app)
     app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
+    app.add_middleware(RequestIdMiddleware)  # outermost: its id covers the body check too
     app.include_router(root.router)  # GET /: links for a browser, not in the schema
     app.include_router(health.router, prefix="/api/v1")
     app.include_router(robots.router, prefix="/api/v1")

@@ -7,9 +7,11 @@ runner, and cancelling asks procrastinate to abort as well as setting the job's 
 
 from __future__ import annotations
 
+import asyncio
 import logging
 
 import procrastinate
+import procrastinate.jobs
 from psycopg.errors import DuplicateObject, DuplicateTable
 
 from server.jobs.execute import run_job
@@ -84,11 +86,78 @@ class ProcrastinateRunner:
 
 
 def run_worker(database_url: str, *, concurrency: int = 1, wait: bool = True) -> None:
-    """Process jobs until stopped (``wait=False``: until the queue is empty)."""
+    """Process jobs until stopped (``wait=False``: until the queue is empty), and take over
+    the jobs of workers that stopped heartbeating."""
     ensure_schema(database_url)
+    asyncio.run(_work(database_url, concurrency=concurrency, wait=wait))
+
+
+#: Worker heartbeat period and the silence after which a worker counts as dead [s]: a job
+#: whose worker died is running again elsewhere within STALLED_S + TAKEOVER_POLL_S (+ the
+#: time to fetch it), well under a minute.
+HEARTBEAT_S = 5.0
+STALLED_S = 20.0
+TAKEOVER_POLL_S = 5.0
+
+
+async def _work(database_url: str, *, concurrency: int, wait: bool) -> None:
     app = make_app(database_url)
-    with app.open():
-        app.run_worker(queues=[QUEUE], concurrency=concurrency, wait=wait)
+    async with app.open_async():
+        takeover = asyncio.create_task(_take_over_stalled_jobs(app, database_url))
+        try:
+            await app.run_worker_async(
+                queues=[QUEUE],
+                concurrency=concurrency,
+                wait=wait,
+                update_heartbeat_interval=HEARTBEAT_S,
+                stalled_worker_timeout=STALLED_S,
+            )
+        finally:
+            takeover.cancel()
+
+
+async def _take_over_stalled_jobs(app: procrastinate.App, database_url: str) -> None:
+    """Every TAKEOVER_POLL_S: the jobs procrastinate sees as stalled (their worker's heartbeat
+    is older than STALLED_S) go back to our queue with ``resume`` and are retried."""
+    while True:
+        await asyncio.sleep(TAKEOVER_POLL_S)
+        try:
+            stalled = await app.job_manager.get_stalled_jobs(
+                queue=QUEUE, task_name=TASK, seconds_since_heartbeat=STALLED_S
+            )
+            for job in stalled:
+                await _take_over(app, database_url, job)
+        except asyncio.CancelledError:
+            raise
+        except Exception:  # the next round tries again; the worker itself goes on
+            log.exception("taking over stalled jobs failed")
+
+
+async def _take_over(
+    app: procrastinate.App, database_url: str, job: procrastinate.jobs.Job
+) -> None:
+    job_id = int(str(job.task_kwargs["job_id"]))
+    worker = f"procrastinate:{job.id}"
+    requeued = await asyncio.to_thread(_requeue_for_takeover, database_url, job_id, worker)
+    try:
+        await app.job_manager.retry_job(job)
+    except Exception as exc:  # another worker retried it first: nothing left to do
+        log.info("job %s: already taken over (%s)", job_id, exc)
+        return
+    if requeued:
+        log.warning("job %s: its worker stopped heartbeating; taken over", job_id)
+
+
+def _requeue_for_takeover(database_url: str, job_id: int, worker: str) -> bool:
+    from db.engine import Database
+    from db.repository.jobs import take_over
+
+    database = Database.connect(database_url)
+    try:
+        with database.transaction() as session:
+            return take_over(session, job_id=job_id, worker=worker)
+    finally:
+        database.close()
 
 
 __all__ = ["QUEUE", "TASK", "ProcrastinateRunner", "make_app", "run_worker"]

@@ -15,6 +15,7 @@ from functools import partial
 from db.engine import Database
 from db.repository.jobs import interrupt_running, queued_job_ids
 from server.jobs.execute import run_job
+from server.logs import configure_logging
 
 log = logging.getLogger(__name__)
 
@@ -22,9 +23,17 @@ log = logging.getLogger(__name__)
 class EmbeddedRunner:
     """``workers`` processes (spawned: MuJoCo and threads do not survive fork)."""
 
-    def __init__(self, database_url: str, *, workers: int = 2) -> None:
+    def __init__(
+        self,
+        database_url: str,
+        *,
+        workers: int = 2,
+        log_level: str = "INFO",
+        log_json: bool = False,
+    ) -> None:
         self.database_url = database_url
         self.workers = max(1, workers)
+        self._logging = (log_level, log_json)
         self._pool: ProcessPoolExecutor | None = None
 
     def start(self, database: Database) -> list[int]:
@@ -33,7 +42,13 @@ class EmbeddedRunner:
             interrupted = interrupt_running(session)
             queued = queued_job_ids(session)
         context = multiprocessing.get_context("spawn")
-        self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=context)
+        # Spawned processes start with no logging: they get the service's configuration.
+        self._pool = ProcessPoolExecutor(
+            max_workers=self.workers,
+            mp_context=context,
+            initializer=_configure_worker_logging,
+            initargs=self._logging,
+        )
         for job_id in queued:
             self.submit(job_id)
         return interrupted
@@ -53,6 +68,10 @@ class EmbeddedRunner:
             for process in processes:
                 process.terminate()
             self._pool = None
+
+
+def _configure_worker_logging(level: str, json: bool) -> None:
+    configure_logging(level, json=json)
 
 
 def _log_outcome(job_id: int, future: Future[str]) -> None:

@@ -15,6 +15,7 @@ from db.repository.cmp_queries import get_cmp
 from db.repository.cmps import cmp_value, create_cmp, set_learned_state
 from db.repository.jobs import add_result_cmp, claim_job, finish_job, get_job, list_iterations
 from db.repository.robots import ensure_robot
+from server import logs
 from server.jobs.examples import learned_examples
 from server.jobs.gains import gains_record
 from server.jobs.progress import JobCancelledError, Progress
@@ -48,15 +49,18 @@ def run_job(
     """Claim job ``job_id`` and run it; returns its final status (or "not claimed")."""
     db = Database.connect(database) if isinstance(database, str) else database
     worker = worker or f"embedded:{os.getpid()}"
+    token = logs.job_id.set(str(job_id))  # every line logged while it runs names the job
     try:
         with db.transaction() as session:
             if not claim_job(session, job_id=job_id, worker=worker):
+                log.info("job %s: not claimed (another worker has it)", job_id)
                 return "not claimed"
         progress = Progress.resume(db, job_id, should_abort or (lambda: False))
         try:
             with db.read() as session:
                 job = get_job(session, job_id=job_id)
                 kind, params = job.type, dict(job.params)
+            log.info("job %s: %s started on %s", job_id, kind, worker)
             if kind == "learn":
                 status, reason, ids = _learn_job(db, job_id, params, progress)
             elif kind == "evaluate":
@@ -72,8 +76,10 @@ def run_job(
             status, reason, ids = JobStatus.FAILED, f"internal error: {exc!r}", None
         with db.transaction() as session:
             finish_job(session, job_id=job_id, status=status, reason=reason, result_cmp_ids=ids)
+        log.info("job %s: %s%s", job_id, status.value, f" ({reason})" if reason else "")
         return status.value
     finally:
+        logs.job_id.reset(token)
         if isinstance(database, str):
             db.close()
 

@@ -78,6 +78,15 @@ class Progress:
                 tp_w=tp.w.tolist(),
                 trajectory=trajectory,
             )
+        logger.info(
+            "job %s: execution %d (query %d, %s): e_p %.4g m, mean error %.3f mm",
+            self.job_id,
+            self.iteration,
+            query_index,
+            "learning" if log.learned else "TP fixed",
+            log.e_p,
+            log.mean_error_m * 1e3,
+        )
         self.iteration += 1
         self.check()
 

@@ -33,7 +33,12 @@ def make_runner(settings: Settings) -> JobRunner:
     if settings.job_runner == "embedded":
         from server.jobs.embedded import EmbeddedRunner
 
-        return EmbeddedRunner(settings.database_url, workers=settings.job_workers)
+        return EmbeddedRunner(
+            settings.database_url,
+            workers=settings.job_workers,
+            log_level=settings.log_level,
+            log_json=settings.log_json,
+        )
     if settings.job_runner == "procrastinate":
         from server.jobs.distributed import ProcrastinateRunner
 

@@ -17,7 +17,9 @@ from server.learning.validation import finite
 #: Named parameter sets. ``paper``: the paper's lambda = 0.995, P_0 = 1 and
 #: beta_t / alpha_t = 0.5 s, no lead; its alpha_t = 1 is in the units of CoMan's controller,
 #: which the paper does not give, so alpha_t is scaled to the impedance: alpha_t = r K_p with
-#: the robot's rate r (see ``protocols.setup.LEARNING_RATE``). ``default`` is ``paper``.
+#: the robot's rate r (see ``protocols.setup.LEARNING_RATE``). ``default``: the same method
+#: and values except lambda = 0.999 per 1 ms step (``protocols.setup.DEFAULT_LAMBDA`` says
+#: why) and its own r.
 PRESETS = ("default", "paper")
 #: beta_t / alpha_t [s] of the paper (alpha_t = 1, beta_t = 0.5).
 PAPER_BETA_OVER_ALPHA_S = 0.5

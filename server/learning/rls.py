@@ -25,7 +25,15 @@ from server.learning.basis import PSI_FLOOR
 from server.learning.errors import InvalidInputError
 from server.learning.validation import FloatArray, finite_array
 
+#: The paper's forgetting factor of eq. 11 (RecursiveRegression's default).
 LAMBDA = 0.995
+#: The learner's default, per 1 ms control step: a memory of dt / (1 - lambda) = 1 s. The
+#: paper's 0.995 is per sample at a rate it does not give; at our 1 kHz it is a 0.2 s memory,
+#: and learning that goes on after converging diverges again (measured: iiwa14, 3 s reach,
+#: 0.25 mm -> 16 mm in 8 more executions; 1-2 of 8 warm-started 3-5 s reaches on coman_arm
+#: and 5 of 8 on iiwa14 fail), while 0.999 converges monotonically (0.05 mm after 14
+#: executions) and learns every warm-started reach. The ``paper`` preset keeps 0.995.
+DEFAULT_LAMBDA = 0.999
 
 
 @dataclass(frozen=True)

@@ -194,11 +194,11 @@ def color_mask(rgb: np.ndarray, color: tuple[int, int, int], tolerance: int) -> 
 
 def shows_paths(rgb: np.ndarray, *, blue: bool) -> bool:
     """Not blank, desired path dots (red), the learned path (black, 8 px), iteration 0 (blue,
-    4 px, partly under the others) when ``blue``."""
+    5 px, over a thin learned path) when ``blue``."""
     return bool(
         rgb.std() > 10.0  # a blank/one-colour canvas has std ~0
         and color_mask(rgb, RED, 60).sum() > 30
-        and color_mask(rgb, BLACK, 40).sum() > 100
+        and color_mask(rgb, BLACK, 40).sum() > (10 if blue else 100)
         and (not blue or color_mask(rgb, BLUE, 60).sum() > 50)
     )
 
@@ -292,5 +292,7 @@ def test_browser_shows_a_job_of_the_running_service(service: Service):
     for rgb in (learned_rgb, picked_rgb):
         assert rgb.std() > 10.0  # a blank/one-colour canvas has std ~0
         assert color_mask(rgb, RED, 60).sum() > 30  # desired path dots
-        assert color_mask(rgb, BLACK, 40).sum() > 100  # learned path, 8 px wide
-    assert color_mask(picked_rgb, BLUE, 60).sum() > 50  # iteration 0, 4 px wide
+    assert color_mask(learned_rgb, BLACK, 40).sum() > 100  # learned path, 8 px wide
+    # picked: iteration 0 on top (5 px blue), the learned path thin (2.5 px) behind it
+    assert color_mask(picked_rgb, BLUE, 60).sum() > 50
+    assert color_mask(picked_rgb, BLACK, 40).sum() > 10

@@ -16,12 +16,12 @@ from tests.utils import iiwa_or_skip
 
 BY_NAME = {m.name: m for m in movements()}
 #: The slowest rows of `make bench`'s learning matrix and their measured executions (the
-#: fixed-TP check included): coman_arm 8, 7, 7, 6, 6; iiwa14 4 each.
+#: fixed-TP check included): coman_arm 7, 7, 6, 6, 6; iiwa14 4 each (its maximum).
 SLOW = {
     "coman_arm": (
         "3-D 1 s up 10 cm",
         "reach 1 s y -14 cm",
-        "demo non-uniform 1 s",
+        "demo 250 Hz 2 s",
         "payload 1.5 kg 1 s",
         "reach 1.5 s 25 cm",
     ),

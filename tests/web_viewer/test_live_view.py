@@ -36,13 +36,13 @@ def test_poll_draws_the_newest_iteration_and_its_charts(view, learned):
     last = result.trace[-1]
     assert view.controls.job.value == "job-1"
     assert view.controls.iteration.value == last.index  # following live
-    # Deterministic: this run meets e_c = 1.0 (1 mm mean) in its 4th (learning) execution,
-    # e_p = 5.19, 2.01, 1.01, 0.55, and the 5th, its TP fixed, confirms it (0.41), so the
-    # job ends "succeeded" after 5 executions.
-    assert result.converged and len(result.trace) == 5
+    # Deterministic: this run meets e_c = 1.0 (1 mm mean) in its 2nd (learning) execution,
+    # e_p = 3.57, 0.67, and the 3rd, its TP fixed, confirms it (0.44), so the job ends
+    # "succeeded" after 3 executions.
+    assert result.converged and len(result.trace) == 3
     assert (
         view.controls.status.content
-        == "**job-1** · robot `coman_arm` · **succeeded** · 5 iteration(s) done"
+        == "**job-1** · robot `coman_arm` · **succeeded** · 3 iteration(s) done"
     )
     x, e_p = view.error_plot.handle.data
     assert np.array_equal(x, [log.index for log in result.trace])

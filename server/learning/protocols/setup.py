@@ -11,7 +11,7 @@ from server.learning.controller import LearningGains
 from server.learning.dmp import Dmp
 from server.learning.errors import InvalidInputError
 from server.learning.params import PAPER_BETA_OVER_ALPHA_S, PAPER_P0, PRESETS, LearningParams
-from server.learning.rls import LAMBDA
+from server.learning.rls import DEFAULT_LAMBDA, LAMBDA
 from server.learning.robots import ImpedanceGains, Robot
 from server.learning.sim.engine import ExactEngine
 from server.learning.sim.plan import ExecutionPlan
@@ -27,13 +27,19 @@ REACH_DURATION_S = 1.0
 DEMO_RATE_HZ = 1000.0
 
 
-#: alpha_t / K_p per robot, chosen on the learning matrix (protocols/matrix.py: 20
-#: movements of 0.3-5 s, 2-25 cm, 3-D, arcs, 100 Hz-1 kHz and non-uniform demonstrations,
-#: payloads 0-1.5 kg), never on one protocol. coman_arm: 0.3 converges on all 20, 0.35-0.5
-#: leave the 1 kg / 2 s movement on a ~1.2 mm plateau (Coulomb friction) that slowly grows.
-#: iiwa14: 0.5 converges on all 20 in at most 4 executions; 0.3 needs up to 5.
-LEARNING_RATE = {"coman_arm": 0.3, "iiwa14": 0.5}
-DEFAULT_LEARNING_RATE = 0.3
+#: alpha_t / K_p per robot and preset, chosen on the learning matrix (protocols/matrix.py:
+#: 20 movements of 0.3-5 s, 2-25 cm, 3-D, arcs, 100 Hz-1 kHz and jittered demonstrations,
+#: payloads 0-1.5 kg), never on one protocol; beta_t / alpha_t = 0.5 s throughout.
+#: ``default`` (lambda = 0.999): coman_arm 0.6 converges on all 20 (0.5 leaves the slowest
+#: at 11 executions, 0.7 misses one); iiwa14 0.7 (0.5-1.0 all converge, 1.4 does not).
+#: ``paper`` (lambda = 0.995): coman_arm 0.3 (0.35-0.5 leave the 1 kg / 2 s movement on a
+#: plateau just above e_c), iiwa14 0.5 (0.4-0.6 converge on all 20).
+LEARNING_RATE = {
+    "default": {"coman_arm": 0.6, "iiwa14": 0.7},
+    "paper": {"coman_arm": 0.3, "iiwa14": 0.5},
+}
+DEFAULT_LEARNING_RATE = 0.5
+LAMBDA_BY_PRESET = {"default": DEFAULT_LAMBDA, "paper": LAMBDA}
 
 
 def learning_params(
@@ -49,20 +55,21 @@ def learning_params(
     """The robot's learning settings from ``preset``, with any value given overriding it.
 
     alpha_t = r K_p of the low preset (r from LEARNING_RATE), beta_t = 0.5 s x alpha_t,
-    lambda = 0.995 and P_0 = 1 as in the paper. ``beta_t`` follows an overridden alpha_t.
+    P_0 = 1; lambda 0.999 (``default``) or the paper's 0.995 (``paper``). ``beta_t``
+    follows an overridden alpha_t.
     """
     if preset not in PRESETS:
         raise InvalidInputError("preset", f"must be one of {PRESETS}, got {preset!r}")
     engine = engine or DEFAULT_ENGINE
     if engine not in ENGINES:
         raise InvalidInputError("engine", f"must be one of {tuple(ENGINES)}, got {engine!r}")
-    rate = LEARNING_RATE.get(robot.name, DEFAULT_LEARNING_RATE)
+    rate = LEARNING_RATE[preset].get(robot.name, DEFAULT_LEARNING_RATE)
     alpha = rate * robot.gains["low"].kp_n_per_m if alpha_t is None else alpha_t
     return LearningParams(
         engine=engine,
         alpha_t=alpha,
         beta_t=PAPER_BETA_OVER_ALPHA_S * alpha if beta_t is None else beta_t,
-        lam=LAMBDA if lam is None else lam,
+        lam=LAMBDA_BY_PRESET[preset] if lam is None else lam,
         p0=PAPER_P0 if p0 is None else p0,
     )
 

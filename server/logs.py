@@ -1,0 +1,77 @@
+"""One logging configuration for `cmpdb serve` and `cmpdb worker` (and their job processes).
+
+Every record carries the request id of the HTTP request it was logged in and the id of the
+job it belongs to (``-`` outside either), as text or, with ``json=True``, one JSON object per
+line. Level and format come from ``CMPDB_LOG_LEVEL`` / ``CMPDB_LOG_JSON`` or ``--log-level``
+/ ``--log-json``.
+"""
+
+from __future__ import annotations
+
+import contextvars
+import json as jsonlib
+import logging
+import logging.config
+import time
+
+request_id: contextvars.ContextVar[str] = contextvars.ContextVar("request_id", default="-")
+job_id: contextvars.ContextVar[str] = contextvars.ContextVar("job_id", default="-")
+LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
+TEXT_FORMAT = "%(asctime)s %(levelname)s %(name)s [req=%(request_id)s job=%(job_id)s] %(message)s"
+
+
+class ContextFilter(logging.Filter):
+    """Adds ``request_id`` and ``job_id`` to every record from the context variables."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        record.request_id = getattr(record, "request_id", None) or request_id.get()
+        record.job_id = getattr(record, "job_id", None) or job_id.get()
+        return True
+
+
+class JsonFormatter(logging.Formatter):
+    """One JSON object per record: time, level, logger, message, request_id, job_id."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        entry = {
+            "time": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(record.created))
+            + f".{int(record.msecs):03d}Z",
+            "level": record.levelname,
+            "logger": record.name,
+            "message": record.getMessage(),
+            "request_id": getattr(record, "request_id", "-"),
+            "job_id": getattr(record, "job_id", "-"),
+        }
+        if record.exc_info:
+            entry["exception"] = self.formatException(record.exc_info)
+        return jsonlib.dumps(entry)
+
+
+def configure_logging(level: str = "INFO", *, json: bool = False) -> None:
+    """Route every logger (ours, uvicorn's, procrastinate's) to stderr at ``level``."""
+    name = level.upper()
+    if name not in LEVELS:
+        raise ValueError(f"log level must be one of {', '.join(LEVELS)}, got {level!r}")
+    formatter = {"()": JsonFormatter} if json else {"format": TEXT_FORMAT}
+    logging.config.dictConfig(
+        {
+            "version": 1,
+            "disable_existing_loggers": False,
+            "filters": {"context": {"()": ContextFilter}},
+            "formatters": {"main": formatter},
+            "handlers": {
+                "stderr": {
+                    "class": "logging.StreamHandler",
+                    "formatter": "main",
+                    "filters": ["context"],
+                }
+            },
+            "root": {"handlers": ["stderr"], "level": name},
+            # uvicorn's own handlers would print each line twice: its loggers propagate here.
+            "loggers": {
+                "uvicorn": {"handlers": [], "propagate": True},
+                "uvicorn.error": {"handlers": [], "propagate": True},
+                "uvicorn.access": {"handlers": [], "propagate": False},
+            },
+        }
+    )
