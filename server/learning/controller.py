@@ -19,7 +19,6 @@ as a real drive does: the returned torque is clipped to +-tau_max.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -113,17 +112,13 @@ class ImpedanceLaw:
         motors' ctrlrange do it).
         """
         g = self.gains
+        force = self.impedance_force(e_m, e_dot_m_s, e_ddot_m_s2)
         if learning is None:
-            force = self.impedance_force(e_m, e_dot_m_s, e_ddot_m_s2)
             tau, eps = jacobian_transpose_times(J, force) + tau_f_nm, None
         else:
-            # Rows (K_p e + K_d e_dot [+ K_i e_ddot], alpha_t e + beta_t e_dot) in one array.
-            k_e, k_e_dot = _stacked_gains(g.kp_n_per_m, g.kd_ns_per_m, learning)
-            both = e_m[:, None, :] * k_e + e_dot_m_s[:, None, :] * k_e_dot  # (B, 2, 3)
-            if g.ki != 0.0:
-                if e_ddot_m_s2 is None:
-                    raise InvalidInputError("e_ddot_m_s2", "needed: K_i != 0")
-                both[:, 0] += g.ki * e_ddot_m_s2
+            both = np.empty((e_m.shape[0], 2, 3))  # the two task-space forces, as rows
+            both[:, 0] = force
+            both[:, 1] = signal_force(e_m, e_dot_m_s, learning)
             tau_eps = np.matmul(both, J)  # (B, 2, nv): J^T f of both forces
             tau, eps = tau_eps[:, 0] + tau_f_nm, tau_eps[:, 1]
         if self.has_nullspace_term:
@@ -148,16 +143,6 @@ class ImpedanceLaw:
     def saturate(self, tau_nm: FloatArray) -> FloatArray:
         """``tau_nm`` Shape (..., M) clipped to +-tau_max (what the motors apply)."""
         return np.clip(tau_nm, -self.tau_max_nm, self.tau_max_nm)
-
-
-@functools.lru_cache(maxsize=64)
-def _stacked_gains(
-    kp_n_per_m: float, kd_ns_per_m: float, learning: LearningGains
-) -> tuple[FloatArray, FloatArray]:
-    """((K_p, alpha_t), (K_d, beta_t)) as Shape (2, 1) columns, for ``command``."""
-    k_e = np.array([[kp_n_per_m], [learning.alpha_t]])
-    k_e_dot = np.array([[kd_ns_per_m], [learning.beta_t]])
-    return k_e, k_e_dot
 
 
 def signal_force(e_m: FloatArray, e_dot_m_s: FloatArray, gains: LearningGains) -> FloatArray:
