@@ -46,10 +46,12 @@ class LearningConfig:
     #: Stop as diverged when e_p grew this many iterations in a row.
     growth_patience: int = 3
     #: A learning execution with e_p below this many times e_c has its end-of-execution TP
-    #: checked with the weights fixed. 1 is the paper's rule (stop when a learning execution
-    #: meets e_c); the fixed TP tracks better than the execution that learned it (measured
-    #: 10-40 % lower e_p), so checking from a little above e_c finds it sooner.
-    check_below: float = 1.0
+    #: executed once with the weights fixed, and that check decides. The paper stops when a
+    #: learning execution meets e_c (1.0 here); the TP it stores is then checked too. From
+    #: 1.5 the check also catches a TP that tracks better fixed than while it was learned
+    #: (measured: 10-40 % lower e_p): learning matrix median 4 -> 3 executions on both
+    #: robots, every movement still converging; each failed check costs one execution.
+    check_below: float = 1.5
 
     def __post_init__(self) -> None:
         positive("mean_error_m", self.mean_error_m)

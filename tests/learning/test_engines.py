@@ -159,7 +159,7 @@ def test_iiwa_learns_a_reach_to_1mm() -> None:
         (result,) = learn(engine, plans, config=LearningConfig(mean_error_m=1e-3))
     assert result.converged, result.stop_reason
     assert result.final.mean_error_m < 1e-3  # m
-    assert result.executions <= 5  # measured: 4 (3 learning + the check)
+    assert result.executions <= 5  # measured: 3 (2 learning + the check)
 
 
 def test_psi_floor_is_what_the_engine_skips(coman, two_plans) -> None:
@@ -169,3 +169,18 @@ def test_psi_floor_is_what_the_engine_skips(coman, two_plans) -> None:
     regression = RecursiveRegression(np.zeros((coman.dof, 30)))
     gains = regression.shared_iteration_gains(plan.schedule(regression.lam))
     assert np.all(gains[:, inactive] == 0.0)
+
+
+def test_checking_from_above_e_c_stores_what_the_paper_rule_stores(coman, two_plans) -> None:
+    """check_below = 1.5 (the default) against the paper's rule (1.0): both store a TP that
+    meets e_c with its weights fixed, the default in no more executions."""
+    results = {}
+    for check_below in (1.0, 1.5):
+        with make_engine(coman) as engine:
+            config = LearningConfig(mean_error_m=1e-3, check_below=check_below)
+            results[check_below] = learn(engine, two_plans, config=config)
+    for paper, default in zip(results[1.0], results[1.5], strict=True):
+        assert paper.converged and default.converged
+        assert default.executions <= paper.executions
+        for result in (paper, default):
+            assert not result.final.learned and result.final.e_p < result.e_c

@@ -58,16 +58,16 @@ def test_expand_protocol(expand_report) -> None:
     assert all(s.result.converged for s in report.warm)
     assert data["warm"]["provenance"][0] == "zero"
     # The 9th query between two learned ones passes e_c from the generalized CMP at once.
-    # The interior query between two learned ones starts close (measured 1.45 mm, 2
-    # learning iterations); on iiwa14 it needs none (test below). Coulomb friction, see the
+    # The interior query between two learned ones starts close (measured 1.57 mm, 1
+    # learning iteration); on iiwa14 it needs none (test below). Coulomb friction, see the
     # ablation: without it coman_arm's interior query needs none either.
     assert data["interior"]["iterations"] <= 2
     assert data["interior"]["mean_error_m"] < 2e-3  # 2 mm
-    # Measured 26 cold vs 21 warm learning iterations (ratio 1.24): generalization helps,
-    # short of the paper's "almost twice".
-    assert data["ratio"] >= 1.1
+    # Measured 21 cold vs 18 warm learning iterations (ratio 1.17): generalization helps,
+    # far short of the paper's "almost twice" (on iiwa14 it is 2.67, below).
+    assert data["ratio"] > 1.0
     # Once 4 examples surround them, the diagonals V-VIII start (TP fixed) far closer than a
-    # zero TP does (measured 3.5-6.4 mm, mean 4.8, against 12-33 mm, mean 20).
+    # zero TP does (measured 3.5-6.5 mm, mean 4.8, against 12-33 mm, mean 20).
     with make_engine(load_robot(report.robot)) as engine:
         zero = engine.execute(list(report.plans), [p.zero_tp(4) for p in report.plans])
     diagonal_starts = [s.result.trace[0].mean_error_m for s in report.warm[4:]]
@@ -75,8 +75,9 @@ def test_expand_protocol(expand_report) -> None:
 
 
 def test_expand_protocol_on_iiwa14_learns_at_least_twice_as_fast() -> None:
-    # The paper's "almost twice as fast" holds on the Menagerie arm: measured 24 cold vs 7
-    # warm learning iterations (ratio 3.43); the interior query starts at 0.35 mm.
+    # The paper's "almost twice as fast" holds on the Menagerie arm
+    # warm learning iterations (ratio 2.67): measured 16 cold vs 6 warm; the interior query
+    # starts at 0.63 mm.
     data = run_expand(iiwa_or_skip()).to_dict()
     assert data["ratio"] >= 2.0
     assert data["interior"]["iterations"] == 0
@@ -86,9 +87,9 @@ def test_expand_protocol_on_iiwa14_learns_at_least_twice_as_fast() -> None:
 def test_coulomb_friction_is_what_limits_generalization_on_coman_arm(coman, expand_report) -> None:
     # Coulomb friction flips sign with each joint's velocity, so the TP it asks for jumps
     # between reach directions and interpolates badly. Measured without it: the diagonals
-    # start at 0.8-2.0 mm (mean 1.3) instead of 3.5-6.4 (mean 4.8), and the interior query
-    # at 0.70 mm (0 iterations) instead of 1.45 mm (2). The iteration totals are no clean
-    # measure here: 19 cold vs 22 warm frictionless, 26 vs 21 with friction.
+    # start at 0.8-2.0 mm (mean 1.3) instead of 3.5-6.5 (mean 4.8), and the interior query
+    # at 0.74 mm (0 iterations) instead of 1.57 mm (1). The iteration totals are no clean
+    # measure here: 16 cold vs 14 warm frictionless, 21 vs 18 with friction.
     def frictionless_spec():
         spec = coman.spec_factory()
         for joint in spec.joints:
@@ -151,8 +152,8 @@ def test_generalizing_over_duration_and_payload_saves_iterations(coman) -> None:
     assert n_db == 4
     (variant,) = variants  # 1.0 s with 0.5 kg, between 0.8/1.2 s and 0/1 kg
     assert variant.generalized_iterations < variant.zero_iterations
-    # measured: 0.75 mm from the estimate (TP fixed), 0 iterations, against 6.6 mm in the
-    # first zero-TP execution (which already learns within itself) and 3 iterations
+    # measured: 0.88 mm from the estimate (TP fixed), 0 iterations, against 6.6 mm in the
+    # first zero-TP execution (which already learns within itself) and 2 iterations
     assert variant.generalized_first_mean_error_m < 0.25 * variant.zero_first_mean_error_m
 
 

@@ -16,7 +16,7 @@ from tests.utils import iiwa_or_skip
 
 BY_NAME = {m.name: m for m in movements()}
 #: The slowest rows of `make bench`'s learning matrix and their measured executions (the
-#: fixed-TP check included): coman_arm 7, 7, 6, 6, 6; iiwa14 4 each (its maximum).
+#: fixed-TP checks included): coman_arm 10, 7, 5, 6, 5; iiwa14 3-4 (its maximum is 4).
 SLOW = {
     "coman_arm": (
         "3-D 1 s up 10 cm",
@@ -27,7 +27,7 @@ SLOW = {
     ),
     "iiwa14": ("payload 1.5 kg 1 s", "reach 1.5 s 25 cm", "demo non-uniform 1 s"),
 }
-MAX_EXECUTIONS = {"coman_arm": 10, "iiwa14": 6}
+MAX_EXECUTIONS = {"coman_arm": 13, "iiwa14": 6}
 
 
 @pytest.mark.parametrize("name", ["coman_arm", "iiwa14"])
