@@ -154,15 +154,14 @@ def test_acceleration_term_is_implemented_not_ignored() -> None:
     assert info.value.field == "e_ddot_m_s2"
 
 
-def test_engine_learns_with_k_i(robot: Robot) -> None:
+def test_engine_learns_with_k_i() -> None:
     """The engines feed K_i the backward-difference acceleration (the acceleration of step k
     is not known before its torque): a reach still learns. K_i = 0.2 N s^2/m; 1.0 already
     destabilizes coman_arm's low-gain loop through that one-step delay (measured)."""
     from server.learning.learner import LearningConfig, learn
     from server.learning.protocols.setup import make_engine, plans_for, reach_dmp
 
-    if robot.name != "coman_arm":
-        pytest.skip("one robot is enough for the K_i path")
+    robot = load_robot("coman_arm")
     low = robot.gains["low"]
     gains = ImpedanceGains(low.kp_n_per_m, low.kd_ns_per_m, low.kn_nms_per_rad, ki=0.2)
     plans = plans_for(robot, [reach_dmp(robot, [0.0, 0.1, 0.0])])

@@ -163,12 +163,15 @@ def test_iiwa_learns_a_reach_to_1mm() -> None:
 
 
 def test_psi_floor_is_what_the_engine_skips(coman, two_plans) -> None:
-    """Bases below PSI_FLOOR get no update during an execution (eq. 11 skipped there)."""
+    """At a step where a basis is below PSI_FLOOR it gets no update (eq. 11 skipped there),
+    and everywhere else it does."""
     plan = two_plans[0]
-    inactive = (plan.psi < PSI_FLOOR).all(axis=0)
+    below = plan.psi < PSI_FLOOR  # (L, N): most bases are far from most steps
+    assert 0.3 < below.mean() < 0.9  # measured 0.69 on this 1 s plan
     regression = RecursiveRegression(np.zeros((coman.dof, 30)))
     gains = regression.shared_iteration_gains(plan.schedule(regression.lam))
-    assert np.all(gains[:, inactive] == 0.0)
+    assert np.all(gains[below] == 0.0)
+    assert np.all(gains[~below] > 0.0)
 
 
 def test_checking_from_above_e_c_stores_what_the_paper_rule_stores(coman, two_plans) -> None:
