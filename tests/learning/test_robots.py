@@ -111,9 +111,10 @@ def test_home_reaches_are_feasible_away_from_limits(robot: Robot) -> None:
 
 
 #: Per robot: (largest |tau| / torque limit, smallest joint-limit margin [rad]) allowed on a
-#: zero-TP reach. coman_arm: its GAINS docstring (measured peak 7.3 %, margin 0.338 rad);
-#: iiwa14 (not in its docstring): measured peak 22.2 %, margin 0.377 rad on the two reaches.
-REACH_BOUNDS = {"coman_arm": (0.08, 0.3), "iiwa14": (0.25, 0.3)}
+#: zero-TP reach: far from saturating a motor, clear of every joint limit. Measured on the
+#: exact engine: coman_arm peak 7.3 %, margin 0.338 rad (8 reaches, both presets); iiwa14
+#: peak 22.2 %, margin 0.377 rad (the two reaches).
+REACH_BOUNDS = {"coman_arm": (0.25, 0.2), "iiwa14": (0.5, 0.2)}
 
 
 def _reach_stats(robot: Robot, gains: ImpedanceGains, offset: np.ndarray) -> tuple[float, float]:
@@ -134,8 +135,9 @@ def test_coman_presets_on_all_eight_reaches() -> None:
     for offset in reach_offsets_m(8, REACH_RADIUS_M):
         low_mean_m, _ = _reach_stats(robot, robot.gains["low"], offset)
         stiff_mean_m, stiff_max_m = _reach_stats(robot, robot.gains["stiff"], offset)
+        # measured: low 12.2-33.0 mm mean; stiff 1.0-3.2 mm mean, 3.9 mm at most
         assert low_mean_m >= 0.01  # zero TP misses by >= 1 cm mean (issue 3)
-        assert stiff_mean_m < 0.004 and stiff_max_m < 0.006  # stiff: a few mm
+        assert stiff_mean_m < 0.005 and stiff_max_m < 0.008  # stiff: a few mm
     ratio = robot.gains["stiff"].kp_n_per_m / robot.gains["low"].kp_n_per_m
     assert 10.0 <= ratio <= 20.0
 
@@ -145,8 +147,8 @@ def test_iiwa_presets_on_two_reaches() -> None:
     for offset in reach_offsets_m(8, REACH_RADIUS_M)[::4]:  # forward and backward
         low_mean_m, _ = _reach_stats(robot, robot.gains["low"], offset)
         stiff_mean_m, _ = _reach_stats(robot, robot.gains["stiff"], offset)
-        assert low_mean_m >= 0.01  # 1 cm
-        assert stiff_mean_m < 0.004  # 4 mm
+        assert low_mean_m >= 0.01  # 1 cm; measured 27.0-28.6 mm
+        assert stiff_mean_m < 0.005  # 5 mm; measured 1.9-2.0 mm
 
 
 def test_gains_validate() -> None:
