@@ -112,6 +112,7 @@ def test_team_mode_takes_over_the_job_of_a_killed_worker(fresh_db_url, tmp_path)
 
             _poll(running_again, TAKEOVER_LIMIT_S, "the second worker to take the job over")
             takeover_s = time.monotonic() - killed_at
+            print(f"takeover after {takeover_s:.1f} s, {done_at_kill} executions done at the kill")
             job = _poll(
                 lambda: (lambda j: j if j["status"] not in ("queued", "running") else None)(
                     client.get(f"/api/v1/jobs/{job_id}").json()
