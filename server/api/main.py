@@ -36,6 +36,7 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     if interrupted:
         log.warning("jobs interrupted by the last shutdown: %s (POST .../resume)", interrupted)
     view = await run_in_threadpool(start_viewer_process, app.state.settings)
+    app.state.viewer = view
     app.state.viewer_url = None if view is None else view.url
     log.info("live view: %s", app.state.viewer_url or "off")
     try:

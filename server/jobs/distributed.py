@@ -81,6 +81,21 @@ class ProcrastinateRunner:
     def abort(self, procrastinate_id: int) -> None:
         self.app.job_manager.cancel_job_by_id(procrastinate_id, abort=True)
 
+    def ready(self) -> tuple[bool, str]:
+        """The queue answers and at least one `cmpdb worker` heartbeats."""
+        try:
+            row = self.app.connector.execute_query_one(
+                "SELECT count(*) AS live FROM procrastinate_workers "
+                "WHERE last_heartbeat > NOW() - make_interval(secs => %(stalled_s)s)",
+                stalled_s=STALLED_S,
+            )
+        except Exception as exc:
+            return False, f"the job queue does not answer: {type(exc).__name__}"
+        live = int(row["live"]) if row else 0
+        if live == 0:
+            return False, "no live `cmpdb worker`: queued jobs wait until one starts"
+        return True, f"procrastinate queue, {live} live worker(s)"
+
     def close(self) -> None:
         self.app.close()
 

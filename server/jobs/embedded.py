@@ -60,6 +60,13 @@ class EmbeddedRunner:
         future.add_done_callback(partial(_log_outcome, job_id))
         return future
 
+    def ready(self) -> tuple[bool, str]:
+        if self._pool is None:
+            return False, "the embedded runner is not started"
+        if getattr(self._pool, "_broken", False):  # a worker process died abruptly
+            return False, "the embedded worker pool is broken; restart the service"
+        return True, f"embedded runner, {self.workers} worker process(es)"
+
     def close(self) -> None:
         if self._pool is not None:
             # Running jobs die with their processes; the next start marks them interrupted.

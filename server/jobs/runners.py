@@ -15,6 +15,10 @@ class JobRunner(Protocol):
 
     def close(self) -> None: ...
 
+    def ready(self) -> tuple[bool, str]:
+        """Whether jobs submitted now will run, and why (for GET /ready)."""
+        ...
+
 
 class NoRunner:
     """Jobs stay queued (for tests, or an API replica whose workers run elsewhere)."""
@@ -27,6 +31,9 @@ class NoRunner:
 
     def close(self) -> None:
         return None
+
+    def ready(self) -> tuple[bool, str]:
+        return True, "no runner here: jobs stay queued for workers elsewhere"
 
 
 def make_runner(settings: Settings) -> JobRunner:

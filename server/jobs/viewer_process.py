@@ -54,6 +54,9 @@ class ViewerProcess:
             raise RuntimeError("the live view did not start")
         self.url: str = self._conn.recv()
 
+    def alive(self) -> bool:
+        return self._process.is_alive()
+
     def stop(self) -> None:
         self._conn.close()
         self._process.join(timeout=5.0)

@@ -31,3 +31,38 @@ def health(request: Request, response: Response) -> HealthPublic:
             status = "degraded"
             response.status_code = 503
     return HealthPublic(status=status, version=__version__, database=backend, viewer_url=viewer_url)
+
+
+class CheckPublic(BaseModel):
+    ok: bool
+    detail: str
+
+
+class ReadyPublic(BaseModel):
+    status: str = Field(description='"ready", or "not ready" when any check fails (503)')
+    checks: dict[str, CheckPublic] = Field(description="database, jobs, viewer")
+
+
+@router.get("/ready", responses={503: {"model": ReadyPublic}})
+def ready(request: Request, response: Response) -> ReadyPublic:
+    """Readiness: the database answers, submitted jobs will run, the live view is up."""
+    state = request.app.state
+    checks: dict[str, CheckPublic] = {}
+    try:
+        with state.db.engine.connect() as connection:
+            connection.execute(text("SELECT 1"))
+        checks["database"] = CheckPublic(ok=True, detail="answers")
+    except Exception as exc:
+        checks["database"] = CheckPublic(ok=False, detail=f"no answer: {type(exc).__name__}")
+    ok, detail = state.runner.ready()
+    checks["jobs"] = CheckPublic(ok=ok, detail=detail)
+    view = getattr(state, "viewer", None)
+    if view is None:
+        checks["viewer"] = CheckPublic(ok=True, detail="off (viewer_port 0)")
+    else:
+        alive = view.alive()
+        checks["viewer"] = CheckPublic(ok=alive, detail=view.url if alive else "process exited")
+    every = all(check.ok for check in checks.values())
+    if not every:
+        response.status_code = 503
+    return ReadyPublic(status="ready" if every else "not ready", checks=checks)
