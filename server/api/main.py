@@ -12,10 +12,12 @@ from starlette.concurrency import run_in_threadpool
 from db.engine import Database
 from db.migrate import upgrade
 from server import __version__
+from server.api import metrics
 from server.api.body_limit import BodyLimitMiddleware
 from server.api.cache import PublicJsonCache
 from server.api.catalog import RobotCatalog, RobotRegistry
 from server.api.errors import install_problem_handlers
+from server.api.metrics import Metrics
 from server.api.request_log import RequestIdMiddleware
 from server.api.routes import cmps, generalize, health, jobs, robots, root, transfer
 from server.jobs.runners import JobRunner, make_runner
@@ -66,10 +68,13 @@ def create_app(
     app.state.cmp_cache = PublicJsonCache()
     app.state.runner = make_runner(settings)
     app.state.gpr_cache = GprCache()  # fitted GPR models per (robot, query space, version)
+    app.state.metrics = Metrics(app.state)
     install_problem_handlers(app)
     app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
-    app.add_middleware(RequestIdMiddleware)  # outermost: its id covers the body check too
+    # outermost: its id and timing cover the body check too
+    app.add_middleware(RequestIdMiddleware, metrics=app.state.metrics)
     app.include_router(root.router)  # GET /: links for a browser, not in the schema
+    app.include_router(metrics.router)  # GET /metrics: Prometheus, not in the schema
     app.include_router(health.router, prefix="/api/v1")
     app.include_router(robots.router, prefix="/api/v1")
     # transfer first: POST /cmps/import must not be shadowed by /cmps/{cmp_id} routes.

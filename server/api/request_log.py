@@ -1,4 +1,5 @@
-"""A request id on every request and on every log line written while serving it.
+"""A request id on every request and on every log line written while serving it; each
+request is also counted and timed for GET /metrics, by its route template.
 
 The id comes from the client's ``X-Request-ID`` (a short token) or is made here; it goes back
 in the response's ``X-Request-ID`` and ends the request with one log line: method, path,
@@ -14,6 +15,7 @@ import uuid
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from server.api.metrics import Metrics
 from server.logs import request_id
 
 log = logging.getLogger("cmpdb.request")
@@ -22,9 +24,25 @@ HEADER = b"x-request-id"
 _TOKEN = re.compile(rb"^[A-Za-z0-9._-]{1,64}$")
 
 
+#: Where the API's routers are included; FastAPI's matched route carries its path within
+#: the router (/cmps/{cmp_id}), so the prefix is put back for the metric's label.
+API_PREFIX = "/api/v1"
+
+
+def route_template(scope: Scope) -> str:
+    """The matched route's template, /api/v1/cmps/{cmp_id}, or "unmatched" (a 404)."""
+    template = getattr(scope.get("route"), "path", None)
+    if template is None:
+        return "unmatched"
+    if scope["path"].startswith(API_PREFIX + "/") and not template.startswith(API_PREFIX):
+        return API_PREFIX + template
+    return str(template)
+
+
 class RequestIdMiddleware:
-    def __init__(self, app: ASGIApp) -> None:
+    def __init__(self, app: ASGIApp, *, metrics: Metrics | None = None) -> None:
         self.app = app
+        self.metrics = metrics
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -46,6 +64,8 @@ class RequestIdMiddleware:
         try:
             await self.app(scope, receive, send_with_id)
         finally:
-            elapsed_ms = (time.perf_counter() - started) * 1e3
-            log.info("%s %s %d %.1f ms", scope["method"], scope["path"], status, elapsed_ms)
+            elapsed_s = time.perf_counter() - started
+            log.info("%s %s %d %.1f ms", scope["method"], scope["path"], status, elapsed_s * 1e3)
+            if self.metrics is not None:
+                self.metrics.observe(scope["method"], route_template(scope), status, elapsed_s)
             request_id.reset(token)
