@@ -33,6 +33,9 @@ class Settings(BaseSettings):
     #: line instead of text.
     log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL"] = "INFO"
     log_json: bool = False
+    #: Browser origins allowed to call the API from another site (CORS), e.g.
+    #: ``["https://lab.example.org"]`` (CMPDB_CORS_ORIGINS, JSON). Empty: none.
+    cors_origins: list[str] = []
 
 
 def redacted_url(url: str) -> str:

@@ -7,6 +7,7 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
+from fastapi.middleware.cors import CORSMiddleware
 from starlette.concurrency import run_in_threadpool
 
 from db.engine import Database
@@ -71,6 +72,14 @@ def create_app(
     app.state.metrics = Metrics(app.state)
     install_problem_handlers(app)
     app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
+    if settings.cors_origins:
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=list(settings.cors_origins),
+            allow_methods=["*"],
+            allow_headers=["*"],
+            expose_headers=["X-Request-ID", "Location"],
+        )
     # outermost: its id and timing cover the body check too
     app.add_middleware(RequestIdMiddleware, metrics=app.state.metrics)
     app.include_router(root.router)  # GET /: links for a browser, not in the schema

@@ -109,3 +109,17 @@ def test_urls_are_printed_with_the_password_hidden(db_url: str) -> None:
     result = CliRunner().invoke(cli, ["db", "upgrade", "--database-url", with_password])
     assert result.exit_code == 0, result.output
     assert "s3cret-pw" not in result.output and "***" in result.output
+
+
+def test_cors_is_off_by_default_and_allows_configured_origins(tmp_path) -> None:
+    url = f"sqlite:///{tmp_path / 'cors.sqlite3'}"
+    origin = {"Origin": "https://lab.example.org"}
+    with TestClient(create_app(Settings(database_url=url, viewer_port=0))) as client:
+        response = client.get("/api/v1/health", headers=origin)
+        assert "access-control-allow-origin" not in response.headers
+    allowed = Settings(database_url=url, viewer_port=0, cors_origins=["https://lab.example.org"])
+    with TestClient(create_app(allowed)) as client:
+        response = client.get("/api/v1/health", headers=origin)
+        assert response.headers["access-control-allow-origin"] == "https://lab.example.org"
+        other = client.get("/api/v1/health", headers={"Origin": "https://elsewhere.example"})
+        assert "access-control-allow-origin" not in other.headers
