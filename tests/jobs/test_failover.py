@@ -51,6 +51,16 @@ def _poll(check: Callable[[], object], timeout_s: float, what: str) -> object:
     raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
+def _finished(fetch: Callable[[], dict]) -> dict:
+    """The job ``fetch`` returns, once it is no longer queued or running (at most 180 s)."""
+
+    def done() -> dict | None:
+        job = fetch()
+        return job if job["status"] not in ("queued", "running") else None
+
+    return _poll(done, 180.0, "the job to finish")  # type: ignore[return-value]
+
+
 def _expand_cmps(url: str, job_id: int) -> Counter[str]:
     """Names of the CMPs the job stored (expand-<job>-<query>), with how often each."""
     database = Database.connect(url)
@@ -113,13 +123,7 @@ def test_team_mode_takes_over_the_job_of_a_killed_worker(fresh_db_url, tmp_path)
             _poll(running_again, TAKEOVER_LIMIT_S, "the second worker to take the job over")
             takeover_s = time.monotonic() - killed_at
             print(f"takeover after {takeover_s:.1f} s, {done_at_kill} executions done at the kill")
-            job = _poll(
-                lambda: (lambda j: j if j["status"] not in ("queued", "running") else None)(
-                    client.get(f"/api/v1/jobs/{job_id}").json()
-                ),
-                180.0,
-                "the job to finish",
-            )
+            job = _finished(lambda: client.get(f"/api/v1/jobs/{job_id}").json())
         finally:
             _kill(first)
             if second is not None:
@@ -166,13 +170,7 @@ def test_embedded_mode_resumes_a_job_after_kill_9(tmp_path) -> None:
     try:
         assert httpx.get(f"{base}/jobs/{job_id}").json()["status"] == "interrupted"
         assert httpx.post(f"{base}/jobs/{job_id}/resume").status_code == 202
-        job = _poll(
-            lambda: (lambda j: j if j["status"] not in ("queued", "running") else None)(
-                httpx.get(f"{base}/jobs/{job_id}").json()
-            ),
-            180.0,
-            "the resumed job to finish",
-        )
+        job = _finished(lambda: httpx.get(f"{base}/jobs/{job_id}").json())
     finally:
         server.terminate()
         server.wait(timeout=20)
