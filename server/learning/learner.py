@@ -1,8 +1,8 @@
 """Autonomous TP learning (eq. 10-14): execute, update, repeat until e_p < e_c.
 
-``learn`` takes plans (one per movement; several are learned side by side, which the batched
-engine runs in parallel threads), an engine, initial TPs and an optional iteration callback,
-and returns a frozen trace. It never writes to a database, the network or the screen.
+``learn`` takes plans (one per movement; several are learned side by side, in one batch of
+the engine), an engine, initial TPs and an optional iteration callback, and returns a frozen
+trace. It never writes to a database, the network or the screen.
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ from fastapi.testclient import TestClient  # noqa: E402
 #: Reaches of 0.5 s keep each job to a fraction of a second of simulation.
 DURATION_S = 0.5
 #: Jobs that must still run when the test acts on them (cancel, restart): 1.5 s reaches on
-#: the online engine take ~75 ms an execution, so e_c = 1 nm keeps them busy for seconds.
+#: the reference engine take ~60 ms an execution, so e_c = 1 nm keeps them busy for seconds.
 SLOW_JOB = {"e_c": 1e-9, "max_iterations": 40, "engine": "reference"}
 SLOW_DURATION_S = 1.5
 

@@ -32,9 +32,10 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 #: Short jobs: 0.5 s reaches, at most 3 executions each.
 SHORT_OFFSETS_M = [(0.14, 0.0, 0.0), (0.0, 0.14, 0.0), (-0.14, 0.0, 0.0), (0.0, -0.14, 0.0)]
 SHORT_MAX_ITERATIONS = 3
-#: The blocker: the online engine runs a 0.5 s reach in ~40 ms; with e_c = 1 nm it was
-#: measured to run 400 executions (17 s) without diverging, far longer than the short jobs
-#: need. It is created through the repository because the API caps max_iterations at 100.
+#: The blocker: the reference engine runs a 0.5 s reach in ~25 ms; with e_c = 1 nm it was
+#: measured to run 60 executions without diverging (learning keeps improving at the default
+#: lambda), far longer than the short jobs need. It is created through the repository
+#: because the API caps max_iterations at 100.
 BLOCKER_MAX_ITERATIONS = 1000
 WORKERS_TIMEOUT_S = 45.0
 
