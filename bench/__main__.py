@@ -15,7 +15,16 @@ from pathlib import Path
 
 RESULTS = Path(__file__).parent / "results" / "latest.json"
 #: Suite modules under bench/, each with ``run() -> dict[str, float]``.
-SUITES: list[str] = ["simulation", "learning_matrix", "gpr", "api", "gpr_http", "viewer", "jobs"]
+SUITES: list[str] = [
+    "simulation",
+    "learning_matrix",
+    "gpr",
+    "api",
+    "gpr_http",
+    "viewer",
+    "jobs",
+    "load",
+]
 
 
 def main(argv: list[str]) -> int:

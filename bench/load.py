@@ -1,0 +1,100 @@
+"""Load: 50 concurrent clients for 30 s against `cmpdb serve` while a job learns.
+
+The service (uvicorn, embedded runner, a temporary SQLite file with 1,000 untrained and 200
+learned CMPs) runs in a subprocess on a loopback port. ``CLIENTS`` asyncio clients, each
+with its own keep-alive connection, send requests back to back for ``DURATION_S``, each
+picking one of: list a page of CMPs, get a CMP, generalize at a random 4-D query, health.
+A learning job (1.5 s reach, e_c out of reach) runs meanwhile. Every request loop is
+bounded in time and only talks to 127.0.0.1.
+
+Keys: ``load_rps`` (completed requests / wall time), ``load_errors`` (non-2xx or transport
+errors), ``load_p50_ms_<op>`` and ``load_p99_ms_<op>`` per operation.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import random
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+from bench.api import _seed as seed_untrained
+from bench.gpr import HI, LO
+from bench.gpr_http import _seed as seed_learned
+from bench.service import serving
+from tests.jobs.conftest import reach_body
+
+CLIENTS = 50
+DURATION_S = 30.0
+N_LEARNED = 200
+OPS = ("list", "get", "generalize", "health")
+
+
+def run() -> dict[str, float]:
+    with tempfile.TemporaryDirectory(prefix="cmpdb-bench-load-") as tmp:
+        url = f"sqlite:///{Path(tmp) / 'load.sqlite3'}"
+        ids = seed_untrained(url)
+        rng = np.random.default_rng(7)
+        learned = LO + rng.uniform(size=(N_LEARNED, 4)) * (HI - LO)
+        seed_learned(url, learned, create_robot=False)
+        with serving(url) as base:
+            _start_job(base)
+            latencies, errors, wall_s = asyncio.run(_load(base, ids))
+    figures = {"load_rps": sum(len(v) for v in latencies.values()) / wall_s}
+    figures["load_errors"] = float(errors)
+    for op, values in latencies.items():
+        figures[f"load_p50_ms_{op}"] = float(np.percentile(values, 50))
+        figures[f"load_p99_ms_{op}"] = float(np.percentile(values, 99))
+    return figures
+
+
+def _start_job(base: str) -> None:
+    with httpx.Client(base_url=base, timeout=30.0) as client:
+        created = client.post("/cmps", json=reach_body((0.14, 0.0, 0.0), "load", 1.5))
+        created.raise_for_status()
+        body = {"type": "learn", "cmp_id": created.json()["id"], "e_c": 1e-9, "max_iterations": 100}
+        client.post("/jobs", json=body).raise_for_status()
+
+
+async def _load(base: str, ids: list[int]) -> tuple[dict[str, list[float]], int, float]:
+    latencies: dict[str, list[float]] = {op: [] for op in OPS}
+    errors = 0
+    started = time.perf_counter()
+    deadline = started + DURATION_S
+
+    async def client_loop(seed: int) -> None:
+        nonlocal errors
+        rng = random.Random(seed)
+        async with httpx.AsyncClient(base_url=base, timeout=10.0) as client:
+            while time.perf_counter() < deadline:
+                op = rng.choice(OPS)
+                sent = time.perf_counter()
+                try:
+                    response = await _request(client, op, rng, ids)
+                    ok = response.is_success
+                except httpx.HTTPError:
+                    ok = False
+                if ok:
+                    latencies[op].append((time.perf_counter() - sent) * 1e3)
+                else:
+                    errors += 1
+
+    await asyncio.gather(*(client_loop(seed) for seed in range(CLIENTS)))
+    return latencies, errors, time.perf_counter() - started
+
+
+async def _request(
+    client: httpx.AsyncClient, op: str, rng: random.Random, ids: list[int]
+) -> httpx.Response:
+    if op == "list":
+        return await client.get(f"/cmps?limit=20&offset={rng.randrange(0, 900)}")
+    if op == "get":
+        return await client.get(f"/cmps/{rng.choice(ids)}")
+    if op == "generalize":
+        query = [lo + rng.random() * (hi - lo) for lo, hi in zip(LO, HI, strict=True)]
+        return await client.post("/generalize", json={"robot": "coman_arm", "query": query})
+    return await client.get("/health")
