@@ -26,7 +26,6 @@ from bench.api import _seed as seed_untrained
 from bench.gpr import HI, LO
 from bench.gpr_http import _seed as seed_learned
 from bench.service import serving
-from tests.jobs.conftest import reach_body
 
 CLIENTS = 50
 DURATION_S = 30.0
@@ -53,8 +52,20 @@ def run() -> dict[str, float]:
 
 
 def _start_job(base: str) -> None:
+    from server.learning.protocols.setup import min_jerk_demo
+    from server.learning.robots import load_robot
+
+    home = load_robot("coman_arm").home_ee_position_m()
+    times, positions = min_jerk_demo(home, home + np.array([0.14, 0.0, 0.0]), 1.5, 200.0)
+    body = {
+        "robot": "coman_arm",
+        "name": "load",
+        "query": [0.14, 0.0],
+        "query_space": "goal_offset",
+        "demonstration": {"times": times.tolist(), "positions": positions.tolist()},
+    }
     with httpx.Client(base_url=base, timeout=30.0) as client:
-        created = client.post("/cmps", json=reach_body((0.14, 0.0, 0.0), "load", 1.5))
+        created = client.post("/cmps", json=body)
         created.raise_for_status()
         body = {"type": "learn", "cmp_id": created.json()["id"], "e_c": 1e-9, "max_iterations": 100}
         client.post("/jobs", json=body).raise_for_status()
