@@ -190,12 +190,14 @@ def learn(
 ) -> list[LearningResult]:
     """Learn one TP per plan; ``iter_callback(plan_index, iteration, log)`` after each run.
 
-    Every execution learns (eq. 10-13 per step) until one meets e_c. The weights changed
-    during that execution, so its end-of-execution TP is then executed once more with fixed
-    weights: if that check meets e_c too, it is the result (the TP that met e_c), else
-    learning goes on from it. ``check_first``: the first execution is such a check of the
-    initial TP (a generalized estimate is stored at once when it meets e_c). All plans run
-    side by side on the engine. The callback sees every execution once.
+    Every execution learns (eq. 10-13 per step) until one comes within
+    ``config.check_below`` x e_c. The weights changed during that execution, so its
+    end-of-execution TP is then executed once more with fixed weights: if that check meets
+    e_c, it is the result (the TP that met e_c), else learning goes on from it.
+    ``check_first``: the first execution is such a check of the initial TP (a generalized
+    estimate is stored at once when it meets e_c; within WARM_START_BELOW x e_c, learning
+    from it starts as from a TP learned once). All plans run side by side on the engine.
+    The callback sees every execution once.
     """
     config = config or LearningConfig()
     M = engine.plant.n_joints
