@@ -49,7 +49,8 @@ class LearningConfig:
     #: executed once with the weights fixed, and that check decides. The paper stops when a
     #: learning execution meets e_c (1.0 here); the TP it stores is then checked too. From
     #: 1.5 the check also catches a TP that tracks better fixed than while it was learned
-    #: (measured: 10-40 % lower e_p): learning matrix median 4 -> 3 executions on both
+    #: (usually: 11-37 % lower e_p over a 3 s coman_arm reach's executions, though one warm
+    #: start read 0.92 mm learning, 1.02 fixed): learning matrix median 4 -> 3 executions on both
     #: robots, every movement still converging; each failed check costs one execution.
     check_below: float = 1.5
 
