@@ -2,7 +2,13 @@
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
-STAMP := $(VENV)/.installed
+# What `make run` installs: the service, the live view and `cmpdb reproduce`'s figures; no
+# test tools (pyproject's extras). `make test` installs `dev`: all of those and the tools.
+RUN_EXTRAS := server,viewer,reports
+# One stamp per install: `make run` after `make test` installs nothing more (dev has the run
+# extras, so its rule touches both), `make test` after `make run` adds the dev tools.
+RUN_STAMP := $(VENV)/.installed-run
+STAMP := $(VENV)/.installed-dev
 # Pinned versions of every dependency (`make lock` regenerates it); docker/Dockerfile uses it too.
 LOCK := constraints.txt
 MENAGERIE_ROOT ?= $(abspath ../shared/menagerie)
@@ -14,11 +20,15 @@ $(PY):
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 
+$(RUN_STAMP): $(PY) pyproject.toml $(LOCK)
+	$(PY) -m pip install --quiet --no-warn-script-location -c $(LOCK) -e '.[$(RUN_EXTRAS)]'
+	touch $(RUN_STAMP)
+
 $(STAMP): $(PY) pyproject.toml $(LOCK)
 	$(PY) -m pip install --quiet --no-warn-script-location -c $(LOCK) -e '.[dev]'
-	touch $(STAMP)
+	touch $(STAMP) $(RUN_STAMP)
 
-run: $(STAMP)
+run: $(RUN_STAMP)
 	mkdir -p var
 	$(VENV)/bin/cmpdb serve
 
@@ -41,7 +51,7 @@ bench: $(STAMP)
 lock: $(PY)
 	$(PY) -m pip install --quiet --no-warn-script-location -e '.[dev]'
 	$(PY) -m tests.deploy.lockfile
-	touch $(STAMP)
+	touch $(STAMP) $(RUN_STAMP)
 
 clean:
 	rm -rf $(VENV) var .pytest_cache .mypy_cache .ruff_cache

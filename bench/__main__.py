@@ -25,6 +25,7 @@ SUITES: list[str] = [
     "jobs",
     "load",
     "expand200",
+    "report",
 ]
 
 

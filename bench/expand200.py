@@ -7,7 +7,11 @@ stored so far (eq. 15-16) and is stored at once if that meets e_c (1 mm), or lea
 
 Keys: ``expand200_s`` (wall time of the job), ``expand200_executions`` (every execution,
 checks included), ``expand200_zero_shot_fraction`` (queries stored without learning), and
-``expand200_failed`` (queries without a CMP).
+``expand200_failed`` (queries without a CMP). The same 200 queries then run as one job with
+``batch_size`` BATCH_SIZE (rounds learned side by side, each generalized from the CMPs
+stored before the round, on a fresh database): the same figures as ``expand200_batched_*``,
+and ``expand200_batched_speedup``, the sequential wall time over the batched one, both
+measured in this run.
 """
 
 from __future__ import annotations
@@ -27,6 +31,8 @@ from server.jobs.execute import run_job
 
 N_QUERIES = 200
 RADIUS_M = 0.14
+#: Queries per round of the batched job.
+BATCH_SIZE = 8
 
 
 def queries(n: int = N_QUERIES, seed: int = 200) -> list[list[float]]:
@@ -37,13 +43,19 @@ def queries(n: int = N_QUERIES, seed: int = 200) -> list[list[float]]:
     return np.column_stack([radius * np.cos(angle), radius * np.sin(angle)]).round(4).tolist()
 
 
-def run() -> dict[str, float]:
+def _expand_job(batch_size: int) -> dict[str, float]:
+    """One expand job of the N_QUERIES queries on a fresh database: its figures."""
     with tempfile.TemporaryDirectory(prefix="cmpdb-bench-expand-") as tmp:
         database = Database.connect(f"sqlite:///{Path(tmp) / 'expand.sqlite3'}")
         try:
             upgrade(database.engine)
             with database.transaction() as session:
-                params = {"type": "expand", "robot": "coman_arm", "queries": queries()}
+                params = {
+                    "type": "expand",
+                    "robot": "coman_arm",
+                    "queries": queries(),
+                    "batch_size": batch_size,
+                }
                 job_id = create_job(session, type="expand", params=params).id
             started = time.perf_counter()
             status = run_job(database, job_id)
@@ -60,8 +72,17 @@ def run() -> dict[str, float]:
     zero_shot = sum(1 for r in results if r["outcome"] == "stored_generalized")
     failed = sum(1 for r in results if r["outcome"] == "failed")
     return {
-        "expand200_s": wall_s,
-        "expand200_executions": float(executions or 0),
-        "expand200_zero_shot_fraction": zero_shot / N_QUERIES,
-        "expand200_failed": float(failed),
+        "s": wall_s,
+        "executions": float(executions or 0),
+        "zero_shot_fraction": zero_shot / N_QUERIES,
+        "failed": float(failed),
     }
+
+
+def run() -> dict[str, float]:
+    sequential = _expand_job(batch_size=1)
+    batched = _expand_job(batch_size=BATCH_SIZE)
+    figures = {f"expand200_{key}": value for key, value in sequential.items()}
+    figures |= {f"expand200_batched_{key}": value for key, value in batched.items()}
+    figures["expand200_batched_speedup"] = sequential["s"] / batched["s"]
+    return figures

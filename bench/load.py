@@ -4,11 +4,15 @@ The service (uvicorn, embedded runner, a temporary SQLite file with 1,000 untrai
 learned CMPs) runs in a subprocess on a loopback port. ``CLIENTS`` asyncio clients, each
 with its own keep-alive connection, send requests back to back for ``DURATION_S``, each
 picking one of: list a page of CMPs, get a CMP, generalize at a random 4-D query, health.
+The clients are :class:`bench.wire.WireClient` (asyncio + httptools), not httpx: httpx spent
+1.0-1.8 ms of the generator's CPU per request, five times what the service spends on a
+plain route, on the same two cores (``load_client_cores`` shows the generator's share).
 A learning job (1.5 s reach, e_c out of reach) runs meanwhile. Every request loop is
 bounded in time and only talks to 127.0.0.1.
 
 Keys: ``load_rps`` (completed requests / wall time), ``load_errors`` (non-2xx or transport
-errors), ``load_p50_ms_<op>`` and ``load_p99_ms_<op>`` per operation; where the time goes:
+errors), ``load_first_generalize_ms`` (the GPR fit after a start, before the clients),
+``load_p50_ms_<op>`` and ``load_p99_ms_<op>`` per operation; where the time goes:
 ``load_server_cpu_ms_per_request``, ``load_server_cores`` and ``load_client_cores`` (the
 API's and this generator's share of a core), and ``load_server_cpu_ms_<op>`` (one request
 at a time).
@@ -22,6 +26,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import httptools
 import httpx
 import numpy as np
 
@@ -29,6 +34,7 @@ from bench.api import _seed as seed_untrained
 from bench.gpr import HI, LO
 from bench.gpr_http import _seed as seed_learned
 from bench.service import cpu_seconds, serving_process
+from bench.wire import WireClient, WireResponse
 
 CLIENTS = 50
 DURATION_S = 30.0
@@ -46,6 +52,9 @@ def run() -> dict[str, float]:
         seed_learned(url, learned, create_robot=False)
         with serving_process(url) as (base, server):
             _start_job(base)
+            # Steady state is measured: the one GPR fit after a start (the first generalize)
+            # is timed on its own, as load_first_generalize_ms, before the clients start.
+            first_ms = asyncio.run(_first_requests(base, ids))
             server_cpu_s, client_cpu_s = cpu_seconds(server.pid), time.process_time()
             latencies, errors, wall_s = asyncio.run(_load(base, ids))
             server_cpu_s = cpu_seconds(server.pid) - server_cpu_s
@@ -54,6 +63,7 @@ def run() -> dict[str, float]:
     requests = sum(len(v) for v in latencies.values())
     figures = {"load_rps": requests / wall_s}
     figures["load_errors"] = float(errors)
+    figures["load_first_generalize_ms"] = first_ms
     # Where the time goes: the API process's own CPU per request (its job runs in worker
     # processes, not counted), and the share of a core it and this load generator used.
     # 1000 / load_server_cpu_ms_per_request is what one uvicorn process could serve.
@@ -96,14 +106,14 @@ async def _load(base: str, ids: list[int]) -> tuple[dict[str, list[float]], int,
     async def client_loop(seed: int) -> None:
         nonlocal errors
         rng = random.Random(seed)
-        async with httpx.AsyncClient(base_url=base, timeout=10.0) as client:
+        async with WireClient(base, timeout_s=10.0) as client:
             while time.perf_counter() < deadline:
                 op = rng.choice(OPS)
                 sent = time.perf_counter()
                 try:
                     response = await _request(client, op, rng, ids)
                     ok = response.is_success
-                except httpx.HTTPError:
+                except (OSError, TimeoutError, httptools.HttpParserError):
                     ok = False
                 if ok:
                     latencies[op].append((time.perf_counter() - sent) * 1e3)
@@ -114,23 +124,38 @@ async def _load(base: str, ids: list[int]) -> tuple[dict[str, list[float]], int,
     return latencies, errors, time.perf_counter() - started
 
 
+async def _first_requests(base: str, ids: list[int]) -> float:
+    """One request of each operation; returns the first generalize's latency [ms]."""
+    rng = random.Random(98)
+    async with WireClient(base, timeout_s=60.0) as client:
+        first_ms = 0.0
+        for op in OPS:
+            sent = time.perf_counter()
+            response = await _request(client, op, rng, ids)
+            if not response.is_success:
+                raise RuntimeError(f"load: {op} answered {response.status_code}")
+            if op == "generalize":
+                first_ms = (time.perf_counter() - sent) * 1e3
+    return first_ms
+
+
 async def _server_cpu_per_op(base: str, ids: list[int], pid: int) -> dict[str, float]:
     """The API process's CPU per request of each operation, one request at a time [ms]."""
     rng = random.Random(99)
     costs = {}
-    async with httpx.AsyncClient(base_url=base, timeout=10.0) as client:
+    async with WireClient(base, timeout_s=10.0) as client:
         for op in OPS:
             await _request(client, op, rng, ids)  # warm: GPR fitted, connection open
             before = cpu_seconds(pid)
             for _ in range(PER_OP_REQUESTS):
-                (await _request(client, op, rng, ids)).raise_for_status()
+                response = await _request(client, op, rng, ids)
+                if not response.is_success:
+                    raise RuntimeError(f"load: {op} answered {response.status_code}")
             costs[op] = 1e3 * (cpu_seconds(pid) - before) / PER_OP_REQUESTS
     return costs
 
 
-async def _request(
-    client: httpx.AsyncClient, op: str, rng: random.Random, ids: list[int]
-) -> httpx.Response:
+async def _request(client: WireClient, op: str, rng: random.Random, ids: list[int]) -> WireResponse:
     if op == "list":
         return await client.get(f"/cmps?limit=20&offset={rng.randrange(0, 900)}")
     if op == "get":

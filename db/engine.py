@@ -21,8 +21,15 @@ from typing import Any
 from sqlalchemy import Engine, create_engine, event, make_url
 from sqlalchemy.orm import Session, sessionmaker
 
+from server.extras import needs
+
 #: How long a SQLite connection waits for another writer's lock [ms].
 SQLITE_BUSY_TIMEOUT_MS = 30_000
+#: SQLite connections kept open: as many as the API's worker threads (anyio's default of
+#: 40) can hold at once. With SQLAlchemy's default of 5 (+10 overflow), 50 concurrent
+#: clients made threads open and close a connection per request, PRAGMAs included, or wait
+#: for one. An idle SQLite connection costs a file handle and its page cache only.
+SQLITE_POOL_SIZE = 40
 _BEGIN_OPTION = "cmpdb_sqlite_begin"
 
 #: NaN/Inf are not JSON; refusing them here is the last guard before a row is written.
@@ -33,9 +40,11 @@ def make_engine(url: str, **kwargs: Any) -> Engine:
     """An engine for ``url`` with this project's connection settings."""
     parsed = make_url(url)
     if parsed.get_backend_name() != "sqlite":
-        return create_engine(url, json_serializer=json_serializer, pool_pre_ping=True, **kwargs)
+        with needs("team", f"the database URL {parsed.drivername}://..."):  # its driver
+            return create_engine(url, json_serializer=json_serializer, pool_pre_ping=True, **kwargs)
     if parsed.database and parsed.database != ":memory:":
         Path(parsed.database).parent.mkdir(parents=True, exist_ok=True)
+        kwargs = {"pool_size": SQLITE_POOL_SIZE} | kwargs
     engine = create_engine(
         url,
         json_serializer=json_serializer,
@@ -60,7 +69,9 @@ def _sqlite_on_connect(dbapi_connection: Any, _record: Any) -> None:
 
 def _sqlite_on_begin(connection: Any) -> None:
     mode = connection.get_execution_options().get(_BEGIN_OPTION, "DEFERRED")
-    connection.exec_driver_sql(f"BEGIN {mode}")
+    # Straight to the driver: BEGIN returns no rows, and SQLAlchemy's execution path (events,
+    # a cursor result) cost a third of a cached read's time under load.
+    connection.connection.dbapi_connection.execute(f"BEGIN {mode}")
 
 
 @dataclass(frozen=True)

@@ -25,31 +25,11 @@ from sqlalchemy.orm import Mapped, mapped_column
 
 from db.base import Base, utcnow
 
+# The vocabularies live in db.vocabulary; importing them from here keeps working.
+from db.vocabulary import CmpStatus, JobStatus, Provenance, Role
+
 #: Python None is SQL NULL (not the JSON text 'null'), so "IS NULL" means "no TP".
 NULLABLE_JSON = JSON(none_as_null=True)
-
-
-class CmpStatus(StrEnum):
-    UNTRAINED = "untrained"
-    LEARNED = "learned"
-
-
-class Provenance(StrEnum):
-    ZERO = "zero"
-    GENERALIZED = "generalized"
-    LEARNED_FROM_GENERALIZED = "learned_from_generalized"
-    IMPORTED = "imported"
-
-
-class JobStatus(StrEnum):
-    QUEUED = "queued"
-    RUNNING = "running"
-    SUCCEEDED = "succeeded"
-    #: An expand job that stored a CMP for some queries and failed others (query_results).
-    PARTIAL = "partial"
-    FAILED = "failed"
-    CANCELLED = "cancelled"
-    INTERRUPTED = "interrupted"
 
 
 def _one_of(column: str, enum: type[StrEnum]) -> CheckConstraint:
@@ -84,6 +64,9 @@ class CmpRecord(Base):
             "ix_cmps_generalize_version",
             *("robot", "status", "query_space", "query_dim", "version", "updated_at", "id"),
         ),
+        # Cover the list pages' (id, version) reads, all CMPs or one robot's (migration 0007).
+        Index("ix_cmps_page", "id", "version"),
+        Index("ix_cmps_robot_page", "robot", "id", "version"),
         # Ids are never reused (SQLite would reuse the largest after a delete): exported ids,
         # job results and the API's (id, version) cache stay unambiguous.
         {"sqlite_autoincrement": True},
@@ -138,7 +121,7 @@ class JobRecord(Base):
     params: Mapped[dict[str, Any]] = mapped_column(default=dict)
     result_cmp_ids: Mapped[list[int]] = mapped_column(default=list)
     #: Expand jobs: one entry per finished query, in query order: {"index", "outcome"
-    #: ("stored_generalized" | "learned" | "failed"), "cmp_id", "iterations", "executions",
+    #: (db.vocabulary.ExpandOutcome), "cmp_id", "iterations", "executions",
     #: "initial_mean_error_m", "final_mean_error_m", "reason"}. Resume goes on after them.
     query_results: Mapped[list[dict[str, Any]]] = mapped_column(JSON, default=list)
     failure_reason: Mapped[str | None] = mapped_column(Text)
@@ -167,6 +150,7 @@ class JobIterationRecord(Base):
     #: Which query of an expand job (0 for learn jobs) and the execution's index within it.
     query_index: Mapped[int] = mapped_column(default=0)
     query_iteration: Mapped[int] = mapped_column(default=0)
+    # The metric columns: db.iteration.IterationMetrics, field for field (a test holds them).
     e_p: Mapped[float] = mapped_column(Double)
     mean_error_m: Mapped[float] = mapped_column(Double)
     max_error_m: Mapped[float] = mapped_column(Double)
@@ -176,17 +160,9 @@ class JobIterationRecord(Base):
     peak_contact_force_n: Mapped[float] = mapped_column(Double, default=0.0)
     #: TP weights after this iteration's update, Shape (M, N) [N m].
     tp_w: Mapped[list[list[float]] | None] = mapped_column(NULLABLE_JSON)
-    #: Decimated executed motion: {"times_s": (n,), "positions_m": (n, 3)}.
+    #: Decimated executed motion: ``db.iteration.IterationTrajectory.to_dict()``.
     trajectory: Mapped[dict[str, Any] | None] = mapped_column(NULLABLE_JSON)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
-
-
-class Role(StrEnum):
-    """What an API key may do; each role includes the ones before it."""
-
-    READER = "reader"  # every GET, the SSE streams, the viewer
-    WRITER = "writer"  # create and patch CMPs, persisting generalize, launch/cancel jobs
-    ADMIN = "admin"  # delete, manage keys, read the audit log
 
 
 class ApiKeyRecord(Base):
@@ -223,3 +199,18 @@ class AuditRecord(Base):
     action: Mapped[str] = mapped_column(String(64))
     target: Mapped[str] = mapped_column(String(200))
     detail: Mapped[dict[str, Any]] = mapped_column(default=dict)
+
+
+__all__ = [
+    "NULLABLE_JSON",
+    "ApiKeyRecord",
+    "AuditRecord",
+    "CmpRecord",
+    "CmpStatus",
+    "JobIterationRecord",
+    "JobRecord",
+    "JobStatus",
+    "Provenance",
+    "RobotRecord",
+    "Role",
+]

@@ -17,13 +17,15 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1
 
 # The locked runtime dependencies alone: this layer survives edits of the source.
-# constraints.txt also pins the dev tools; only what pyproject's `dependencies` need is installed.
+# constraints.txt also pins the dev tools; only the base and these extras of pyproject are
+# installed: the service, team mode (PostgreSQL, `cmpdb worker`) and the live view.
 FROM base AS deps
+ARG CMPDB_EXTRAS=server,team,viewer
 RUN python -m venv /opt/venv
 ENV PATH=/opt/venv/bin:$PATH
 WORKDIR /src
 COPY constraints.txt pyproject.toml ./
-RUN python -c "import tomllib; print(*tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies'], sep='\n')" > runtime.txt \
+RUN python -c "import sys, tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; print(*p['dependencies'], *(r for x in sys.argv[1].split(',') for r in p['optional-dependencies'][x]), sep='\n')" "$CMPDB_EXTRAS" > runtime.txt \
     && pip install -r runtime.txt -c constraints.txt
 
 FROM deps AS build

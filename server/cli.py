@@ -4,8 +4,11 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Annotated
 
-import typer
-from rich.console import Console
+from server.extras import needs
+
+with needs("server", "the cmpdb command"):
+    import typer
+    from rich.console import Console
 
 from server.cli_db import register as register_db
 from server.cli_jobs import register as register_jobs

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Annotated, ParamSpec
 import numpy as np
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from server.cli_progress import executions
@@ -227,3 +227,58 @@ def reproduce_hammer(
     )
     for path in write_hammer(report, out):
         console.print(f"wrote {path}")
+
+
+@reproduce_app.command("all")
+@friendly
+def reproduce_all(
+    out: Annotated[Path, typer.Option(help="Output folder: index.html, report.md, <robot>/.")],
+    robot: Annotated[
+        list[str] | None,
+        typer.Option(help="A robot of the registry (repeat; default both).", metavar="<robot>"),
+    ] = None,
+    workers: Annotated[int, typer.Option(help="Processes, one robot each (1: in this one).")] = 2,
+    engine: EngineOpt = "exact",
+) -> None:
+    """Experiments 1-3 on both robots, and the report beside the paper (Fig. 2-6)."""
+    from server.reports.all import ROBOTS, Event, run_all, write_all
+    from server.reports.versus import compare
+
+    robots = tuple(robot) if robot else ROBOTS
+    columns = (
+        SpinnerColumn(),
+        TextColumn("{task.description:<10}"),
+        TextColumn("{task.fields[experiment]:<7}"),
+        TextColumn("{task.completed:>3.0f} executions"),
+        TextColumn("{task.fields[info]}"),
+        TimeElapsedColumn(),
+    )
+    done: list[str] = []
+    with Progress(*columns, console=console, transient=True) as progress:
+        tasks = {r: progress.add_task(r, total=None, experiment="", info="waiting") for r in robots}
+
+        def on_event(event: Event) -> None:
+            task = tasks[event.robot]
+            if event.kind == "start":
+                progress.update(task, experiment=event.experiment, info="")
+            elif event.kind == "execution":
+                info = f"e_p {event.e_p:.4f} m, mean {event.mean_error_m * 1e3:.3f} mm"
+                progress.update(task, advance=1, info=info)
+            else:
+                done.append(f"{event.robot} {event.experiment}: {event.seconds:.1f} s")
+                progress.console.print(done[-1])
+
+        report = run_all(out, robots=robots, engine=engine, workers=workers, on_event=on_event)
+    comparison = compare(report)
+    table = Table("", "paper", *report.robots, show_lines=True)
+    for row in comparison.rows:
+        table.add_row(row.label, row.paper, *row.measured)
+    console.print(table)
+    plural = "es" * (report.workers != 1)
+    console.print(f"all: {report.wall_s:.1f} s wall time, {report.workers} worker process{plural}")
+    for path in write_all(report, out):
+        console.print(f"wrote {path}")
+    for failed in report.failed:
+        console.print(f"[red]failed:[/red] {failed.robot} {failed.name}: {failed.error}")
+    if report.failed:
+        raise typer.Exit(code=1)

@@ -163,6 +163,13 @@ def expand(
         int | None, typer.Option(help="Learning iterations per query (default 15).")
     ] = None,
     engine: Annotated[str | None, typer.Option(help="exact (default) or reference.")] = None,
+    batch_size: Annotated[
+        int | None,
+        typer.Option(
+            help="Queries learned side by side per round (default 1: the paper's sequential "
+            "expansion; above 1 a round's queries do not see each other's CMPs)."
+        ),
+    ] = None,
     watch: WatchOpt = False,
     url: UrlOpt = None,
     api_key: ApiKeyOpt = None,
@@ -172,6 +179,7 @@ def expand(
     body: dict[str, Any] = {"type": "expand", "robot": robot}
     body["queries"] = read_queries(query, queries_file)
     options = {"e_c": e_c, "max_iterations": max_iterations, "engine": engine}
+    options["batch_size"] = batch_size
     submit(body, options, watch=watch, url=url, api_key=api_key, as_json=as_json)
 
 

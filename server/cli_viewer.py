@@ -38,10 +38,10 @@ def viewer(
     """Serve the live 3D view of the learning jobs until stopped (SIGINT or SIGTERM)."""
     from db.engine import Database
     from server.access import is_loopback
-    from server.jobs.viewer_source import DatabaseViewerProvider
     from server.logs import configure_logging
     from server.settings import Settings, redacted_url
     from web_viewer.app import LiveView
+    from web_viewer.database import DatabaseViewerProvider
 
     settings = Settings()
     configure_logging((log_level or settings.log_level).upper(), json=settings.log_json)

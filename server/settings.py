@@ -6,7 +6,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Literal
 
-from pydantic import SecretStr
+from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 VAR_DIR = Path("var")
@@ -35,6 +35,10 @@ class Settings(BaseSettings):
     job_runner: Literal["embedded", "procrastinate", "none"] = "embedded"
     #: Worker processes of the embedded runner.
     job_workers: int = 2
+    #: CPU niceness added to the embedded worker processes (0-19; 0: the API's priority).
+    #: Learning is throughput work beside a latency-bound API on the same cores: with 10, a
+    #: busy API takes the CPU first and jobs use what is left.
+    job_nice: int = Field(default=10, ge=0, le=19)
     #: Level of the service's logs (DEBUG, INFO, WARNING, ERROR), and one JSON object per
     #: line instead of text.
     log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL"] = "INFO"

@@ -72,6 +72,24 @@ def synthetic_learned_cmp(
     )
 
 
+def iteration_trajectory(seed: int, *, n: int = 6, nq: int = 4, n_basis: int = 10, **extra):
+    """A ``job_iterations.trajectory`` JSON as the job runner writes it (seeded values):
+    ``db.iteration.IterationTrajectory.to_dict()`` of n samples, nq joints, a TP of
+    n_basis bases whose weights all equal ``seed``."""
+    rng = np.random.default_rng(seed)
+    return {
+        "times_s": np.linspace(0.0, 0.5, n).tolist(),
+        "positions_m": rng.normal(size=(n, 3)).tolist(),
+        "desired_m": rng.normal(size=(n, 3)).tolist(),
+        "qpos": rng.normal(size=(n, nq)).tolist(),
+        "tp_executed_w": np.full((nq, n_basis), float(seed)).tolist(),
+        "tp_tau_s": 0.5,
+        "tp_alpha_s": 2.0,
+        "met": False,
+        **extra,
+    }
+
+
 def circle_queries(n: int, radius_m: float = 0.2) -> NDArray[np.float64]:
     """``n`` goal offsets evenly on a circle, the layout of the reach protocol. Shape (n, 2)."""
     angles = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)

@@ -4,7 +4,10 @@ A thin adapter: it reads :class:`~web_viewer.provider.ViewerProvider` frames and
 it owns no learning logic and no storage.
 """
 
-from web_viewer.app import LiveView
+from server.extras import needs
+
+with needs("viewer", "the live 3D view"):
+    from web_viewer.app import LiveView
 from web_viewer.provider import InMemoryProvider, IterationFrame, JobSummary, ViewerProvider
 
 __all__ = [

@@ -14,16 +14,12 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 from numpy.typing import ArrayLike
 
+from db.vocabulary import ACTIVE_JOB_STATUSES
 from server.learning.errors import InvalidInputError
 from server.learning.validation import FloatArray, finite, finite_array, increasing_times, positive
 
 if TYPE_CHECKING:
     from server.learning.learner import IterationLog
-
-
-#: Statuses of a job that may still add iterations; every other status is finished
-#: (succeeded, partial, failed, cancelled, interrupted, and any added later).
-ACTIVE_STATUSES = frozenset({"queued", "running"})
 
 
 @dataclass(frozen=True)
@@ -35,7 +31,7 @@ class JobSummary:
 
     @property
     def finished(self) -> bool:
-        return self.status not in ACTIVE_STATUSES
+        return self.status not in ACTIVE_JOB_STATUSES
 
 
 @dataclass(frozen=True)

@@ -149,13 +149,14 @@ def delete_cmp(session: Session, *, cmp_id: int, expected_version: int | None = 
     session.flush()
 
 
-def cmp_value(record: CmpRecord) -> Cmp:
-    """The row as the learning core's validated value type."""
+def cmp_value(record: CmpRecord, *, metadata: Mapping[str, Any] | None = None) -> Cmp:
+    """The row as the learning core's validated value type (``metadata`` in place of the
+    row's own, when given)."""
     return Cmp(
         dmp=Dmp.from_dict(record.dmp),
         tp=None if record.tp is None else TorquePrimitive.from_dict(record.tp),
         c=record.query,  # type: ignore[arg-type]  # Cmp converts the list to an array
-        metadata=record.meta,
+        metadata=record.meta if metadata is None else metadata,
     )
 
 

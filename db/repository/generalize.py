@@ -1,5 +1,9 @@
-"""Reads behind POST /generalize: a robot's learned query spaces with a version token each,
-and the learned CMPs of one space (the examples of eq. 15-16)."""
+"""Reads behind generalization: a robot's learned query spaces with a version token each,
+and the learned CMPs of one space (the examples of eq. 15-16).
+
+``learned_example`` is the one place a learned row becomes a GPR example; POST /generalize
+(through ``server.jobs.examples.LearnedSource``) and the jobs (``learned_examples``) use it.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +14,10 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from db.models import CmpRecord, CmpStatus
+from db.repository.cmps import cmp_value
+from server.learning.cmp import Cmp
+from server.learning.errors import InvalidInputError
+from server.learning.gpr.space import QUERY_SPACE_KEY
 
 
 @dataclass(frozen=True)
@@ -65,18 +73,32 @@ def robot_query_spaces(session: Session, *, robot: str) -> list[str]:
     return [str(name) for name in session.scalars(statement).all()]
 
 
-def learned_cmps(session: Session, *, robot: str, query_space: str) -> list[CmpRecord]:
-    """The learned CMPs of ``robot`` in ``query_space``, ordered by id."""
+def learned_cmps(
+    session: Session, *, robot: str, query_space: str, query_dim: int | None = None
+) -> list[CmpRecord]:
+    """The learned CMPs of ``robot`` in ``query_space`` (of ``query_dim``), ordered by id."""
+    conditions = [] if query_dim is None else [CmpRecord.query_dim == query_dim]
     statement = (
         select(CmpRecord)
         .where(
             CmpRecord.robot == robot,
             CmpRecord.query_space == query_space,
             CmpRecord.status == CmpStatus.LEARNED.value,
+            *conditions,
         )
         .order_by(CmpRecord.id)
     )
     return list(session.scalars(statement).all())
+
+
+def learned_example(record: CmpRecord, index: int = 0) -> Cmp:
+    """A learned row as GPR example ``index``. The row's query_space column is the authority
+    on its space (one dimension per robot and space is enforced on write), so a space
+    recorded in the free metadata is dropped rather than allowed to contradict it."""
+    if record.tp is None:
+        raise InvalidInputError(f"examples[{index}].tp", "missing on a learned CMP")
+    metadata = {key: value for key, value in record.meta.items() if key != QUERY_SPACE_KEY}
+    return cmp_value(record, metadata=metadata)
 
 
 #: Above this many ids, loading every learned row and filtering beats an IN list.

@@ -11,17 +11,10 @@ from sqlalchemy.orm import Session, defer
 
 from db.base import utcnow
 from db.errors import RecordNotFoundError
+from db.iteration import IterationMetrics, IterationTrajectory
 from db.models import JobIterationRecord, JobRecord, JobStatus
+from db.vocabulary import TERMINAL_JOB_STATUSES
 from server.learning.errors import InvalidInputError
-
-#: The scalar columns of an iteration row.
-METRIC_KEYS = ("e_p", "mean_error_m", "max_error_m", "final_error_m", "peak_torque_nm")
-#: Metrics a caller may leave out (0 when absent).
-OPTIONAL_METRIC_KEYS = ("peak_contact_force_n",)
-
-TERMINAL = frozenset(
-    {JobStatus.SUCCEEDED, JobStatus.PARTIAL, JobStatus.FAILED, JobStatus.CANCELLED}
-)
 
 
 class JobStateError(Exception):
@@ -97,28 +90,26 @@ def add_iteration(
     iteration: int,
     query_index: int,
     query_iteration: int,
-    metrics: Mapping[str, float],
+    metrics: IterationMetrics | Mapping[str, float],
     tp_w: Sequence[Sequence[float]] | None,
-    trajectory: Mapping[str, Any] | None,
+    trajectory: IterationTrajectory | Mapping[str, Any] | None,
 ) -> JobIterationRecord:
-    """Insert one iteration row. Raises InvalidInputError naming a non-finite value."""
-    metrics = {**dict.fromkeys(OPTIONAL_METRIC_KEYS, 0.0), **metrics}
-    for key in (*METRIC_KEYS, *OPTIONAL_METRIC_KEYS):
-        if not math.isfinite(float(metrics[key])):
-            raise InvalidInputError(f"metrics.{key}", f"must be finite, got {metrics[key]!r}")
+    """Insert one iteration row. Raises InvalidInputError naming a non-finite value.
+
+    ``trajectory`` is stored as given when it is a mapping (``IterationTrajectory.to_dict``
+    is what runners write); an ``IterationTrajectory`` is converted here."""
+    if not isinstance(metrics, IterationMetrics):
+        metrics = IterationMetrics.from_dict(metrics)
     if tp_w is not None and not all(math.isfinite(float(v)) for row in tp_w for v in row):
         raise InvalidInputError("tp_w", "contains NaN or Inf")
+    if isinstance(trajectory, IterationTrajectory):
+        trajectory = trajectory.to_dict()
     record = JobIterationRecord(
         job_id=job_id,
         iteration=iteration,
         query_index=query_index,
         query_iteration=query_iteration,
-        e_p=metrics["e_p"],
-        mean_error_m=metrics["mean_error_m"],
-        max_error_m=metrics["max_error_m"],
-        final_error_m=metrics["final_error_m"],
-        peak_torque_nm=metrics["peak_torque_nm"],
-        peak_contact_force_n=metrics["peak_contact_force_n"],
+        **metrics.to_dict(),
         tp_w=[list(row) for row in tp_w] if tp_w is not None else None,
         trajectory=dict(trajectory) if trajectory is not None else None,
     )
@@ -156,6 +147,32 @@ def count_iterations(session: Session, *, job_id: int) -> int:
     return int(session.scalar(statement) or 0)
 
 
+def iteration_counts(session: Session, *, job_ids: Sequence[int]) -> dict[int, int]:
+    """Rows of each job, in one grouped query (a poll of many jobs: not one per job)."""
+    counts = dict.fromkeys(job_ids, 0)
+    if not counts:
+        return counts
+    statement = (
+        select(JobIterationRecord.job_id, func.count())
+        .where(JobIterationRecord.job_id.in_(counts))
+        .group_by(JobIterationRecord.job_id)
+    )
+    for job_id, count in session.execute(statement):
+        counts[int(job_id)] = int(count)
+    return counts
+
+
+def job_status_counts(session: Session) -> dict[str, int]:
+    """How many jobs are in each status (statuses with none are left out)."""
+    statement = select(JobRecord.status, func.count()).group_by(JobRecord.status)
+    return {str(status): int(count) for status, count in session.execute(statement)}
+
+
+def count_all_iterations(session: Session) -> int:
+    """Iteration rows of every job: the executions ever persisted."""
+    return int(session.scalar(select(func.count()).select_from(JobIterationRecord)) or 0)
+
+
 def e_p_series(session: Session, *, job_id: int) -> list[float]:
     statement = (
         select(JobIterationRecord.e_p)
@@ -184,7 +201,7 @@ def request_cancel(session: Session, *, job_id: int) -> JobRecord:
     """Queued or interrupted jobs are cancelled at once; running ones at their next iteration."""
     record = get_job(session, job_id=job_id)
     status = JobStatus(record.status)
-    if status in TERMINAL:
+    if status in TERMINAL_JOB_STATUSES:
         raise JobStateError(job_id, record.status, "it can no longer be cancelled")
     record.cancel_requested = True
     if status in (JobStatus.QUEUED, JobStatus.INTERRUPTED):
@@ -209,7 +226,7 @@ def finish_job(
     record = get_job(session, job_id=job_id)
     _set_status(record, status)
     record.failure_reason = reason
-    record.finished_at = utcnow() if status in TERMINAL else None
+    record.finished_at = utcnow() if status in TERMINAL_JOB_STATUSES else None
     if result_cmp_ids is not None:
         record.result_cmp_ids = list(result_cmp_ids)
     session.flush()

@@ -10,15 +10,35 @@ per dependency and request, while these only read app state or create a session 
 
 from __future__ import annotations
 
-from collections.abc import AsyncIterator
-from typing import Annotated
+from collections.abc import AsyncIterator, Callable
+from typing import Annotated, ParamSpec, TypeVar
 
 from fastapi import Depends, Request
 from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 
 from db.engine import Database
 from server.api.cache import PublicJsonCache
 from server.api.catalog import RobotCatalog
+
+P = ParamSpec("P")
+T = TypeVar("T")
+
+
+async def on_database(
+    database: Database, read: Callable[P, T], *args: P.args, **kwargs: P.kwargs
+) -> T:
+    """Run the short read ``read(*args, **kwargs)``: inline on SQLite, else in a thread.
+
+    For the hot cached reads (GET /cmps, GET /cmps/{id}). An SQLite read on a pooled
+    connection takes tens of microseconds and WAL readers never wait for a writer, while
+    handing it to a worker thread and back cost more than the read itself (0.3-0.5 ms of
+    CPU per request under 50 concurrent clients). A PostgreSQL read is a network round
+    trip: it must not hold the event loop, so it goes to the thread pool.
+    """
+    if database.backend == "sqlite":
+        return read(*args, **kwargs)
+    return await run_in_threadpool(read, *args, **kwargs)
 
 
 async def get_database(request: Request) -> Database:

@@ -19,6 +19,7 @@ from starlette.concurrency import run_in_threadpool
 from db.engine import Database
 from db.models import JobStatus
 from db.repository import jobs as repo
+from db.vocabulary import FINISHED_JOB_STATUSES
 from server.api.schemas.jobs import JobIterationMetrics
 
 POLL_S = 0.2
@@ -42,14 +43,6 @@ EVENTS_RESPONSE: dict[str, Any] = {
             }
         }
     },
-}
-#: After these the job can't change without a new request (resume): the stream ends.
-FINAL = {
-    JobStatus.SUCCEEDED,
-    JobStatus.PARTIAL,
-    JobStatus.FAILED,
-    JobStatus.CANCELLED,
-    JobStatus.INTERRUPTED,
 }
 
 
@@ -86,7 +79,7 @@ async def job_events(
         # Statuses that precede the new iterations (queued, running) go first, the final
         # one after them, so a client sees the lifecycle in order.
         pending = history[sent_statuses:]
-        final = pending[-1] if pending and JobStatus(pending[-1]) in FINAL else None
+        final = pending[-1] if pending and JobStatus(pending[-1]) in FINISHED_JOB_STATUSES else None
         for status in pending[: len(pending) - (1 if final else 0)]:
             sent_statuses += 1
             yield _event("status", (sent_iterations, sent_statuses), {"status": status})
@@ -97,7 +90,7 @@ async def job_events(
             sent_statuses += 1
             yield _event("status", (sent_iterations, sent_statuses), {"status": final})
             return
-        if history and JobStatus(history[-1]) in FINAL and not pending:
+        if history and JobStatus(history[-1]) in FINISHED_JOB_STATUSES and not pending:
             return
         if await request.is_disconnected():
             return

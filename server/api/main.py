@@ -28,6 +28,7 @@ from server.api.routes import access, cmps, generalize, health, jobs, robots, ro
 from server.jobs.runners import JobRunner, make_runner
 from server.jobs.viewer_process import start_viewer_process
 from server.learning.generalize import GprCache
+from server.learning.gpr.threads import pin_single_threaded_blas
 from server.settings import Settings, get_settings
 
 log = logging.getLogger(__name__)
@@ -36,6 +37,8 @@ log = logging.getLogger(__name__)
 @asynccontextmanager
 async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     database: Database = app.state.db
+    # The API's GPR work is small: one BLAS thread, set once (see gpr.threads).
+    await run_in_threadpool(pin_single_threaded_blas)
     # The service upgrades the schema at start (`cmpdb db upgrade` does it explicitly).
     await run_in_threadpool(upgrade, database.engine)
     await run_in_threadpool(check_access, app.state.settings, database)

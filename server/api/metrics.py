@@ -16,9 +16,9 @@ from prometheus_client import CONTENT_TYPE_LATEST, CollectorRegistry, Counter, H
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
 from prometheus_client.exposition import generate_latest
 from prometheus_client.registry import Collector
-from sqlalchemy import func, select
 
-from db.models import JobIterationRecord, JobRecord, JobStatus
+from db.models import JobStatus
+from db.repository import jobs as jobs_repo
 
 router = APIRouter(tags=["health"])
 
@@ -61,12 +61,8 @@ class _StateCollector(Collector):
             "cmpdb_job_executions", "Executions persisted by every job (rate(): per second)."
         )
         with self.state.db.read() as session:
-            counts = dict(
-                session.execute(
-                    select(JobRecord.status, func.count()).group_by(JobRecord.status)
-                ).all()
-            )
-            total = session.scalar(select(func.count()).select_from(JobIterationRecord)) or 0
+            counts = jobs_repo.job_status_counts(session)
+            total = jobs_repo.count_all_iterations(session)
         for status in JobStatus:
             jobs.add_metric([status.value], float(counts.get(status.value, 0)))
         queued.add_metric([], float(counts.get(JobStatus.QUEUED.value, 0)))

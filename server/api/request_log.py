@@ -8,10 +8,11 @@ status and time.
 
 from __future__ import annotations
 
+import itertools
 import logging
 import re
+import secrets
 import time
-import uuid
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -22,6 +23,14 @@ log = logging.getLogger("cmpdb.request")
 HEADER = b"x-request-id"
 #: A client's id is kept only if it is a short plain token (it ends up in log lines).
 _TOKEN = re.compile(rb"^[A-Za-z0-9._-]{1,64}$")
+#: Made ids: 8 random hex digits per process, then a counter (16 hex digits in all). Unique
+#: across processes and restarts like a random id, without uuid4's os.urandom per request.
+_PROCESS_PREFIX = secrets.token_hex(4)
+_counter = itertools.count()
+
+
+def new_request_id() -> str:
+    return f"{_PROCESS_PREFIX}{next(_counter) & 0xFFFFFFFF:08x}"
 
 
 #: Where the API's routers are included; FastAPI's matched route carries its path within
@@ -49,7 +58,7 @@ class RequestIdMiddleware:
             await self.app(scope, receive, send)
             return
         given = dict(scope["headers"]).get(HEADER, b"")
-        rid = given.decode() if _TOKEN.match(given) else uuid.uuid4().hex[:16]
+        rid = given.decode() if _TOKEN.match(given) else new_request_id()
         token = request_id.set(rid)
         status = 500
         started = time.perf_counter()

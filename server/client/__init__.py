@@ -12,22 +12,26 @@ may also be a plain mapping, which the service validates. Errors are the excepti
         print(client.wait(job.id).status)
 """
 
-from server.client.aio import AsyncCmpdbClient
-from server.client.calls import OPERATIONS
-from server.client.errors import (
-    CmpdbError,
-    Conflict,
-    ConnectionFailed,
-    Forbidden,
-    Invalid,
-    NotFound,
-    ServerError,
-    StaleVersion,
-    Unauthorized,
-    Unavailable,
-)
-from server.client.events import IterationEvent, JobEvent, StatusEvent
-from server.client.sync import CmpdbClient
+from server.extras import needs
+
+# It shares the API's schemas, so it needs what the service does.
+with needs("server", "cmpdb's HTTP client"):
+    from server.client.aio import AsyncCmpdbClient
+    from server.client.calls import OPERATIONS
+    from server.client.errors import (
+        CmpdbError,
+        Conflict,
+        ConnectionFailed,
+        Forbidden,
+        Invalid,
+        NotFound,
+        ServerError,
+        StaleVersion,
+        Unauthorized,
+        Unavailable,
+    )
+    from server.client.events import IterationEvent, JobEvent, StatusEvent
+    from server.client.sync import CmpdbClient
 
 __all__ = [
     "OPERATIONS",

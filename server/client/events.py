@@ -14,12 +14,11 @@ from typing import Any, cast
 
 import httpx
 
-from server.api.events import FINAL
-from server.api.schemas.jobs import JobStatusName
+from db.vocabulary import FINISHED_JOB_STATUSES, JobStatusName
 from server.client.errors import ConnectionFailed
 
 #: After these the job cannot change without a new request: the service ends the stream.
-FINAL_STATUSES = frozenset(status.value for status in FINAL)
+FINAL_STATUSES = frozenset(status.value for status in FINISHED_JOB_STATUSES)
 
 
 @dataclass(frozen=True)
@@ -36,7 +35,10 @@ class StatusEvent:
 
 @dataclass(frozen=True)
 class IterationEvent:
-    """One execution finished (``iteration`` counts all of the job's executions)."""
+    """One execution finished (``iteration`` counts all of the job's executions).
+
+    The metrics are those of ``db.iteration.IterationMetrics`` (tests/db/test_iteration.py).
+    """
 
     id: str
     iteration: int

@@ -10,11 +10,13 @@ from __future__ import annotations
 import asyncio
 import logging
 
-import procrastinate
-import procrastinate.jobs
-from psycopg.errors import DuplicateObject, DuplicateTable
-
+from server.extras import needs
 from server.jobs.execute import run_job
+
+with needs("team", "the procrastinate job runner (team mode)"):
+    import procrastinate
+    import procrastinate.jobs
+    from psycopg.errors import DuplicateObject, DuplicateTable
 
 log = logging.getLogger(__name__)
 QUEUE = "cmpdb"

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import os
 from concurrent.futures import Future, ProcessPoolExecutor
 from functools import partial
 
@@ -28,12 +29,13 @@ class EmbeddedRunner:
         database_url: str,
         *,
         workers: int = 2,
+        nice: int = 0,
         log_level: str = "INFO",
         log_json: bool = False,
     ) -> None:
         self.database_url = database_url
         self.workers = max(1, workers)
-        self._logging = (log_level, log_json)
+        self._initargs = (nice, log_level, log_json)
         self._pool: ProcessPoolExecutor | None = None
 
     def start(self, database: Database) -> list[int]:
@@ -46,8 +48,8 @@ class EmbeddedRunner:
         self._pool = ProcessPoolExecutor(
             max_workers=self.workers,
             mp_context=context,
-            initializer=_configure_worker_logging,
-            initargs=self._logging,
+            initializer=_configure_worker,
+            initargs=self._initargs,
         )
         for job_id in queued:
             self.submit(job_id)
@@ -77,7 +79,9 @@ class EmbeddedRunner:
             self._pool = None
 
 
-def _configure_worker_logging(level: str, json: bool) -> None:
+def _configure_worker(nice: int, level: str, json: bool) -> None:
+    if nice > 0 and hasattr(os, "nice"):
+        os.nice(nice)  # below the API: its requests take the cores first (Settings.job_nice)
     configure_logging(level, json=json)
 
 

@@ -1,16 +1,30 @@
-"""The database's learned CMPs of one robot and query space, as GPR examples."""
+"""The database's learned CMPs of one robot and query space, as GPR examples (eq. 15-16).
+
+The one place that decides which rows are examples: learned, in the space, and with a TP
+learned under the robot's current gains on an exact engine (``server.jobs.gains``).
+``learned_examples`` reads them all (the jobs); ``LearnedSource`` is the same set as the
+``GprCache``'s ``ExampleSource`` (POST /generalize), read incrementally. A row becomes an
+example in ``db.repository.generalize.learned_example``.
+"""
 
 from __future__ import annotations
 
-from sqlalchemy import select
+from collections.abc import Hashable, Sequence
+from typing import cast
+
+from sqlalchemy.orm import Session
 
 from db.engine import Database
-from db.models import CmpRecord, CmpStatus
-from db.repository.cmps import cmp_value
+from db.models import CmpRecord
+from db.repository import generalize as queries
 from server.jobs.gains import compatible
 from server.learning.cmp import Cmp
-from server.learning.gpr.space import QUERY_SPACE_KEY, QuerySpace
+from server.learning.gpr.space import QuerySpace
 from server.learning.robots import ImpedanceGains, load_robot
+
+
+class NoExamplesError(LookupError):
+    """Learned CMPs exist, but none of them may be generalized under the current gains."""
 
 
 def learned_examples(
@@ -26,28 +40,50 @@ def learned_examples(
     if gains is None:
         gains = load_robot(robot).gains["low"]
     with db.read() as session:
-        rows = session.scalars(
-            select(CmpRecord)
-            .where(
-                CmpRecord.robot == robot,
-                CmpRecord.query_space == space.name,
-                CmpRecord.query_dim == space.n_dims,
-                CmpRecord.status == CmpStatus.LEARNED.value,
-            )
-            .order_by(CmpRecord.id)
-        ).all()
-        examples = [
-            cmp_value(row)
+        rows = queries.learned_cmps(
+            session, robot=robot, query_space=space.name, query_dim=space.n_dims
+        )
+        return [
+            queries.learned_example(row)
             for row in rows
             if row.id != exclude_id and row.tp and compatible(row.gains, gains)
         ]
-    # The stored space name is authoritative; drop any stale tag in free metadata.
-    return [
-        Cmp(
-            dmp=e.dmp,
-            tp=e.tp,
-            c=e.c,
-            metadata={k: v for k, v in e.metadata.items() if k != QUERY_SPACE_KEY},
+
+
+class LearnedSource:
+    """The learned CMPs of one robot and space as the cache's ``ExampleSource``: keys are row
+    ids, revisions row versions (every ORM update bumps one), so after a write only the new
+    and changed rows are loaded and the cached model is updated, not refitted.
+
+    ``load`` raises NoExamplesError when no learned row is compatible with the robot's gains.
+    """
+
+    def __init__(self, session: Session, robot: str, query_space: str) -> None:
+        self._session, self._robot, self._space = session, robot, query_space
+        self._count = 0
+        #: The rows of the last ``load``, in order: examples[i] of an error is records[i].
+        self.records: list[CmpRecord] = []
+
+    def revisions(self) -> dict[Hashable, Hashable]:
+        found = queries.learned_revisions(self._session, robot=self._robot, query_space=self._space)
+        self._count = len(found)
+        return {key: version for key, version in found.items()}
+
+    def load(self, keys: Sequence[Hashable]) -> list[tuple[Hashable, Cmp]]:
+        # Only TPs learned for the robot's current controller (exact eq. 7, same gains).
+        low = load_robot(self._robot).gains["low"]
+        wanted = {cast(int, key) for key in keys}  # the ids revisions() gave
+        rows = queries.learned_cmps_by_id(
+            self._session, robot=self._robot, query_space=self._space, ids=wanted
         )
-        for e in examples
-    ]
+        order = {key: i for i, key in enumerate(keys)}
+        rows.sort(key=lambda row: order[row.id])
+        self.records = [row for row in rows if compatible(row.gains, low)]
+        if not self.records and len(wanted) >= self._count:
+            raise NoExamplesError(
+                f"robot {self._robot!r} has no learned CMPs in query space {self._space!r} "
+                "whose TPs were learned on an exact engine with its current gains"
+            )
+        return [
+            (record.id, queries.learned_example(record, i)) for i, record in enumerate(self.records)
+        ]

@@ -8,37 +8,32 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from sqlalchemy.orm import Session
 
 from db.engine import Database
 from db.models import CmpRecord, CmpStatus, JobStatus, Provenance
 from db.repository.cmp_queries import get_cmp
 from db.repository.cmps import cmp_value, create_cmp, set_learned_state
-from db.repository.jobs import (
-    add_query_result,
-    claim_job,
-    finish_job,
-    get_job,
-    list_iterations,
-)
+from db.repository.jobs import add_query_result, claim_job, finish_job, get_job
 from db.repository.robots import ensure_robot
+from db.vocabulary import ExpandOutcome
 from server import logs
 from server.jobs.examples import learned_examples
 from server.jobs.gains import gains_record
 from server.jobs.progress import JobCancelledError, Progress
-from server.jobs.spaces import default_expand_space, movement_for, space_for
+from server.jobs.rounds import EngineByPayload, QueryOutcome, RoundQuery, last_tps, run_round
+from server.jobs.spaces import default_expand_space, movement_for
 from server.learning.cmp import Cmp
-from server.learning.dmp import Dmp
 from server.learning.errors import CmpError
-from server.learning.expansion import expand
+from server.learning.expansion import rounds
 from server.learning.gpr.model import GprModel
+from server.learning.gpr.space import QuerySpace, space_for
 from server.learning.learner import IterationLog, LearningConfig, learn
 from server.learning.params import LearningParams
 from server.learning.protocols.setup import learning_params, make_engine
 from server.learning.robots import Robot, load_robot
 from server.learning.sim.engine import ExactEngine
 from server.learning.sim.plan import ExecutionPlan
-from server.learning.tp import TorquePrimitive
-from server.learning.validation import FloatArray
 
 log = logging.getLogger(__name__)
 DEFAULT_MEAN_ERROR_M = 1e-3
@@ -125,19 +120,6 @@ def _engine(robot: Robot, learning: LearningParams, payload_kg: float = 0.0) -> 
     return make_engine(robot, learning.engine, learning=learning.gains, payload_kg=payload_kg)
 
 
-def _last_tp(db: Database, job_id: int, query_index: int) -> TorquePrimitive | None:
-    """The TP that the last persisted iteration of ``query_index`` left (resume)."""
-    with db.read() as session:
-        rows = [r for r in list_iterations(session, job_id=job_id) if r.query_index == query_index]
-    if not rows or rows[-1].tp_w is None or rows[-1].trajectory is None:
-        return None
-    last = rows[-1]
-    traj = last.trajectory or {}
-    return TorquePrimitive(
-        w=np.array(last.tp_w), tau_s=traj["tp_tau_s"], alpha_s=traj["tp_alpha_s"]
-    )
-
-
 def _recorder(
     progress: Progress, query_index: int, plan: ExecutionPlan
 ) -> Callable[[int, int, IterationLog], None]:
@@ -145,14 +127,6 @@ def _recorder(
         progress.record(query_index, plan, entry)
 
     return on_iteration
-
-
-def _fixed_plan(plan: ExecutionPlan) -> Callable[[FloatArray, Dmp | None], ExecutionPlan]:
-    return lambda _c, _dmp: plan
-
-
-def _fit_tp(tp: TorquePrimitive, plan: ExecutionPlan) -> TorquePrimitive:
-    return TorquePrimitive(w=tp.w, tau_s=plan.tau_s, alpha_s=plan.alpha_s)
 
 
 def _learn_job(
@@ -167,7 +141,7 @@ def _learn_job(
     learning = job_learning_params(robot, params)
     plan = ExecutionPlan(cmp.dmp, robot.timestep_s, n_basis=cmp.tp.n_basis if cmp.tp else 30)
     init = params.get("init", "zero")
-    tp0 = _last_tp(db, job_id, 0) if params.get("resume") else None
+    tp0 = last_tps(db, job_id).get(0) if params.get("resume") else None
     check_first = False
     if tp0 is None:
         if init == "current" and cmp.tp is not None:
@@ -180,7 +154,7 @@ def _learn_job(
             tp0, check_first = tp_gen, True
         else:
             tp0 = plan.zero_tp(robot.dof)
-    tp0 = _fit_tp(tp0, plan)
+    tp0 = plan.retime(tp0)
     with _engine(robot, learning) as engine:
         (result,) = learn(
             engine,
@@ -228,7 +202,7 @@ def _evaluate_job(
     payload = float(params.get("payload_kg", cmp.metadata.get("payload_kg", 0.0)) or 0.0)
     n_basis = cmp.tp.n_basis if cmp.tp is not None else 30
     plan = ExecutionPlan(cmp.dmp, robot.timestep_s, n_basis=n_basis)
-    tp = _fit_tp(cmp.tp, plan) if cmp.tp is not None else plan.zero_tp(robot.dof)
+    tp = plan.retime(cmp.tp) if cmp.tp is not None else plan.zero_tp(robot.dof)
     config = LearningConfig(mean_error_m=DEFAULT_MEAN_ERROR_M, max_iterations=1)
     with _engine(robot, learning, payload) as engine:
         (result,) = learn(
@@ -247,95 +221,98 @@ def _evaluate_job(
 def _expand_job(
     db: Database, job_id: int, params: dict[str, Any], progress: Progress
 ) -> tuple[JobStatus, str | None, list[int] | None]:
+    """Rounds of ``batch_size`` queries (1: the paper's sequential expansion), each round
+    generalized from the CMPs stored before it and learned side by side (``rounds``)."""
     robot = load_robot(params["robot"])
     learning = job_learning_params(robot, params)
     queries = [np.asarray(q, dtype=float) for q in params["queries"]]
     space = default_expand_space(queries[0].size)
+    batch_size = int(params.get("batch_size") or 1)
     with db.read() as session:
         job = get_job(session, job_id=job_id)
         # Resume goes on after the last finished query (jobs from before query_results
         # had only result_cmp_ids, and stopped at the first failure).
         done = len(job.query_results) if job.query_results else len(job.result_cmp_ids)
-    for index in range(done, len(queries)):
-        c = queries[index]
-        dmp, payload = movement_for(robot, space, c)
+    resumed = last_tps(db, job_id, first_query=done) if params.get("resume") else {}
+
+    def query(index: int) -> RoundQuery:
+        dmp, payload = movement_for(robot, space, queries[index])
         plan = ExecutionPlan(dmp, robot.timestep_s)
-        examples = learned_examples(db, robot=robot.name, space=space)
-        resumed = _last_tp(db, job_id, index) if params.get("resume") else None
-        with _engine(robot, learning, payload) as engine:
-            if resumed is not None:  # continue this query's learning where it stopped
-                (result,) = learn(
-                    engine,
-                    [plan],
-                    [_fit_tp(resumed, plan)],
-                    _config(params, plan, learning),
-                    iter_callback=_recorder(progress, index, plan),
-                )
-                n_examples, provenance = len(examples), Provenance.LEARNED_FROM_GENERALIZED
-                tp = result.tp if result.converged else None
-            else:
-                (step,) = expand(
-                    engine,
-                    space,
-                    [c],
-                    _fixed_plan(plan),
-                    database=examples,
-                    config=_config(params, plan, learning),
-                    iter_callback=_recorder(progress, index, plan),
-                )
-                result, n_examples = step.result, step.n_examples
-                provenance = Provenance(step.provenance)
-                tp = step.cmp.tp if step.cmp is not None else None
-        outcome = {
-            "index": index,
-            "iterations": result.iterations,
-            "executions": result.executions,
-            "initial_mean_error_m": result.trace[0].mean_error_m,
-            "final_mean_error_m": result.final.mean_error_m,
-        }
-        if tp is None:  # the next queries do not depend on this one: go on
-            failed = {**outcome, "outcome": "failed", "cmp_id": None, "reason": result.stop_reason}
-            log.info("job %s: query %d failed (%s)", job_id, index, result.stop_reason)
+        return RoundQuery(index, queries[index], plan, payload, _config(params, plan, learning))
+
+    members_of = rounds(
+        map(query, range(done, len(queries))), batch_size, key=lambda q: q.engine_key
+    )
+    with EngineByPayload(lambda payload: _engine(robot, learning, payload)) as engine_for:
+        for members in members_of:
+            snapshot = learned_examples(db, robot=robot.name, space=space)
+            engine = engine_for(members[0].payload_kg)
+            outcomes = run_round(engine, space, members, snapshot, resumed, progress)
+            # A round's results are committed together: a resumed job starts at a round.
             with db.transaction() as session:
-                add_query_result(session, job_id=job_id, result=_finite(failed))
-            continue
-        with db.transaction() as session:
-            # The robot's row may not exist yet: an expand job can be a fresh database's
-            # first request.
-            ensure_robot(session, name=robot.name, dof=robot.dof, joint_names=robot.joint_names)
-            meta = {"query_space": space.to_dict(), "n_examples": n_examples, "payload_kg": payload}
-            new = create_cmp(
-                session,
-                robot=robot.name,
-                name=f"expand-{job_id}-{index}",
-                cmp=Cmp(dmp=dmp, tp=tp, c=c, metadata=meta),
-                query_space=space.name,
-                provenance=provenance,
-                status=CmpStatus.LEARNED,
-                gains=gains_record(robot.gains["low"], learning),
-                e_p=result.final.e_p,
-                mean_error_m=result.final.mean_error_m,
-                source_job_id=job_id,
-            )
-            kind = "stored_generalized" if provenance == Provenance.GENERALIZED else "learned"
-            stored = {**outcome, "outcome": kind, "cmp_id": new.id, "reason": None}
-            add_query_result(session, job_id=job_id, result=_finite(stored))
+                for outcome in outcomes:
+                    _store_outcome(session, job_id, robot, space, learning, outcome)
     with db.read() as session:
         job = get_job(session, job_id=job_id)
         ids, results = list(job.result_cmp_ids), list(job.query_results)
     return _expand_status(results), _expand_reason(results), ids
 
 
+def _store_outcome(
+    session: Session,
+    job_id: int,
+    robot: Robot,
+    space: QuerySpace,
+    learning: LearningParams,
+    outcome: QueryOutcome,
+) -> None:
+    """The query's result, and its CMP when it has one (the next queries go on either way)."""
+    query, result = outcome.query, outcome.result
+    if outcome.tp is None:
+        log.info("job %s: query %d failed (%s)", job_id, query.index, result.stop_reason)
+        reason = result.stop_reason
+        failed = {"outcome": ExpandOutcome.FAILED.value, "cmp_id": None, "reason": reason}
+        add_query_result(session, job_id=job_id, result=_finite({**outcome.summary(), **failed}))
+        return
+    # The robot's row may not exist yet: an expand job can be a fresh database's first request.
+    ensure_robot(session, name=robot.name, dof=robot.dof, joint_names=robot.joint_names)
+    meta = {
+        "query_space": space.to_dict(),
+        "n_examples": outcome.n_examples,
+        "payload_kg": query.payload_kg,
+    }
+    new = create_cmp(
+        session,
+        robot=robot.name,
+        name=f"expand-{job_id}-{query.index}",
+        cmp=Cmp(dmp=query.plan.dmp, tp=outcome.tp, c=query.c, metadata=meta),
+        query_space=space.name,
+        provenance=outcome.provenance,
+        status=CmpStatus.LEARNED,
+        gains=gains_record(robot.gains["low"], learning),
+        e_p=result.final.e_p,
+        mean_error_m=result.final.mean_error_m,
+        source_job_id=job_id,
+    )
+    kind = (
+        ExpandOutcome.STORED_GENERALIZED
+        if outcome.provenance == Provenance.GENERALIZED
+        else ExpandOutcome.LEARNED
+    ).value
+    stored = {"outcome": kind, "cmp_id": new.id, "reason": None}
+    add_query_result(session, job_id=job_id, result=_finite({**outcome.summary(), **stored}))
+
+
 def _expand_status(results: list[dict[str, Any]]) -> JobStatus:
     """succeeded: every query has a CMP; partial: some do; failed: none does."""
-    failed = sum(1 for r in results if r["outcome"] == "failed")
+    failed = sum(1 for r in results if r["outcome"] == ExpandOutcome.FAILED)
     if failed == 0:
         return JobStatus.SUCCEEDED
     return JobStatus.FAILED if failed == len(results) else JobStatus.PARTIAL
 
 
 def _expand_reason(results: list[dict[str, Any]]) -> str | None:
-    failed = [r for r in results if r["outcome"] == "failed"]
+    failed = [r for r in results if r["outcome"] == ExpandOutcome.FAILED]
     if not failed:
         return None
     first = failed[0]

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from db.engine import Database
+from db.iteration import IterationMetrics, IterationTrajectory
 from db.repository.jobs import add_iteration, count_iterations, is_cancel_requested
 from server.learning.learner import IterationLog
 from server.learning.sim.plan import ExecutionPlan
@@ -48,28 +49,8 @@ class Progress:
             logger.warning("job %s: iteration %s not stored (non-finite)", self.job_id, log.index)
             self.check()
             return
-        trajectory = {
-            "times_s": log.times_s.tolist(),
-            "positions_m": log.path_m.tolist(),
-            "desired_m": plan.p_d_m[np.clip(index, 0, plan.n_steps - 1)].tolist(),
-            "qpos": log.qpos.tolist(),
-            "tp_executed_w": log.tp.w.tolist(),
-            "tp_tau_s": tp.tau_s,
-            "tp_alpha_s": tp.alpha_s,
-            "met": log.met,
-            "learned": log.learned,
-            "converged": log.converged,
-        }
-        if log.peak_contact_force_n > 0.0:  # scenes with contact: the viewer's force chart
-            trajectory["contact_force_n"] = log.contact_force_n.tolist()
-        metrics = {
-            "e_p": log.e_p,
-            "mean_error_m": log.mean_error_m,
-            "max_error_m": log.max_error_m,
-            "final_error_m": log.final_error_m,
-            "peak_torque_nm": float(np.max(log.peak_torque_nm)),
-            "peak_contact_force_n": log.peak_contact_force_n,
-        }
+        desired_m = plan.p_d_m[np.clip(index, 0, plan.n_steps - 1)]
+        trajectory = IterationTrajectory.from_log(log, desired_m)
         with self.database.transaction() as session:
             add_iteration(
                 session,
@@ -77,9 +58,9 @@ class Progress:
                 iteration=self.iteration,
                 query_index=query_index,
                 query_iteration=log.index,
-                metrics=metrics,
+                metrics=IterationMetrics.from_log(log),
                 tp_w=tp.w.tolist(),
-                trajectory=trajectory,
+                trajectory=trajectory.to_dict(),
             )
         logger.info(
             "job %s: execution %d (query %d, %s): e_p %.4g m, mean error %.3f mm",

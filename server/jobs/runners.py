@@ -43,6 +43,7 @@ def make_runner(settings: Settings) -> JobRunner:
         return EmbeddedRunner(
             settings.database_url,
             workers=settings.job_workers,
+            nice=settings.job_nice,
             log_level=settings.log_level,
             log_json=settings.log_json,
         )

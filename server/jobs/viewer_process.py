@@ -13,6 +13,7 @@ import logging
 import multiprocessing
 from multiprocessing.connection import Connection
 
+from server.extras import install_hint, installed
 from server.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -22,8 +23,8 @@ LOOPBACK = "127.0.0.1"
 
 def _serve(database_url: str, host: str, port: int, conn: Connection) -> None:
     from db.engine import Database
-    from server.jobs.viewer_source import DatabaseViewerProvider
     from web_viewer.app import LiveView
+    from web_viewer.database import DatabaseViewerProvider
 
     database = Database.connect(database_url)
     view = LiveView(DatabaseViewerProvider(database), host=host, port=port).start()
@@ -72,6 +73,9 @@ def start_viewer_process(settings: Settings) -> ViewerProcess | None:
     """The live view on ``settings.viewer_port`` (viser takes the next free port if it is
     taken: read ``.url``), or None when the port is 0."""
     if settings.viewer_port == 0:
+        return None
+    if not installed("viser"):  # the child would fail only after START_TIMEOUT_S
+        log.warning("live view: off, viser is not installed: %s", install_hint("viewer"))
         return None
     view = ViewerProcess(settings)
     log.info("live view at %s", view.url)

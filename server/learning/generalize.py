@@ -20,8 +20,10 @@ from server.learning.gpr.space import (
     GOAL_DURATION_PAYLOAD,
     GOAL_OFFSET_2D,
     GOAL_OFFSET_3D,
+    KNOWN_SPACES,
     QUERY_SPACE_KEY,
     QuerySpace,
+    space_for,
 )
 from server.learning.gpr.state import EXACT_MAX_EXAMPLES, FitState
 
@@ -30,6 +32,7 @@ __all__ = [
     "GOAL_DURATION_PAYLOAD",
     "GOAL_OFFSET_2D",
     "GOAL_OFFSET_3D",
+    "KNOWN_SPACES",
     "PRIOR_STD",
     "QUERY_SPACE_KEY",
     "REFIT_GROWTH",
@@ -42,4 +45,5 @@ __all__ = [
     "KernelParams",
     "OutputLayout",
     "QuerySpace",
+    "space_for",
 ]

@@ -1,4 +1,6 @@
-"""A figure like the paper's Fig. 6 (z per iteration, the table, the contact force) + JSON."""
+"""A figure like the paper's Fig. 6 (z per iteration, the table, the contact force) + JSON.
+
+Force panel: the per-step force (solid) and its 10 ms mean (dashed) for each controller."""
 
 from __future__ import annotations
 
@@ -11,7 +13,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from server.learning.protocols.hammer import HammerReport
+from server.learning.protocols.hammer import HammerReport, strike_speed_m_s
+from server.learning.protocols.scored import SMOOTHED_PEAK_STEPS
 
 
 def write_hammer(report: HammerReport, out_dir: Path) -> list[Path]:
@@ -44,35 +47,31 @@ def _figure(report: HammerReport, path: Path) -> Path:
         f"{report.robot}: hammering, I = {report.learning.iterations} "
         f"(pre-contact mean error {report.cmp.mean_error_m * 1e3:.2f} mm, both)"
     )
-    bottom.plot(
-        t,
-        report.stiff.record.contact_force_n,
-        color="tab:orange",
-        lw=1.0,
-        label=f"stiff, no TP: peak {report.stiff.peak_force_n:.0f} N, "
-        f"impulse {report.stiff.impulse_ns:.1f} N s",
+    curves = (
+        ("stiff, no TP", report.stiff, {"color": "tab:orange", "lw": 1.0}),
+        ("CMP", report.cmp, {"color": "k", "lw": 1.2}),
+        ("CMP learned in the air", report.learned_in_air, {"color": "tab:green", "lw": 1.0}),
+        ("its stiff match", report.learned_in_air_stiff, {"color": "tab:red", "lw": 0.8}),
     )
-    bottom.plot(
-        t,
-        report.cmp.record.contact_force_n,
-        "k",
-        lw=1.2,
-        label=f"CMP: peak {report.cmp.peak_force_n:.0f} N, impulse {report.cmp.impulse_ns:.1f} N s",
-    )
-    air = report.learned_in_air
-    bottom.plot(
-        t,
-        air.record.contact_force_n,
-        color="tab:green",
-        lw=1.0,
-        label=f"CMP learned in the air: peak {air.peak_force_n:.0f} N",
-    )
+    for name, outcome, style in curves:
+        force = outcome.record.contact_force_n
+        bottom.plot(
+            t,
+            force,
+            **style,
+            label=f"{name}: {strike_speed_m_s(outcome.record):.2f} m/s, peak "
+            f"{outcome.peak_force_n:.0f} N (10 ms: {outcome.smoothed_peak_n:.0f} N), "
+            f"impulse {outcome.impulse_ns:.1f} N s",
+        )
+        mean = np.convolve(force, np.ones(SMOOTHED_PEAK_STEPS) / SMOOTHED_PEAK_STEPS, "same")
+        bottom.plot(t, mean, color=style["color"], lw=0.8, ls="--")
     bottom.set_yscale("symlog", linthresh=10.0)
+    bottom.set_ylim(0.0, 2e4)  # room for the legend above the peaks
     bottom.set_xlabel("t [s]")
     bottom.set_ylabel("contact force [N]")
-    bottom.legend(loc="upper left", fontsize=8)
+    bottom.legend(loc="upper right", fontsize=7)
     touched = np.flatnonzero(report.stiff.record.contact_force_n > 0)
-    start = float(t[touched[0]]) - 0.25 if touched.size else float(t[0])
+    start = float(t[touched[0]]) - 0.05 if touched.size else float(t[0])
     bottom.set_xlim(max(float(t[0]), start), float(t[-1]))
     fig.tight_layout()
     fig.savefig(path, dpi=110)

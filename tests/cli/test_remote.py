@@ -98,6 +98,15 @@ def test_expand_prints_its_job_and_watches_it(
     shown = remote.run("jobs", "show", str(job_id))
     assert "stored_generalized" in shown.output or "learned" in shown.output
     assert str(job_id) in remote.run("jobs", "list").output
+    queries.write_text("[[0.1, 0], [0, 0.1]]")
+    batched = remote.run(
+        "expand", "--robot", "coman_arm", "--queries-file", str(queries), "--batch-size", "2",
+        "--json",
+    )  # fmt: skip
+    batched_id = json.loads(batched.stdout)["id"]
+    finished = json.loads(remote.run("jobs", "watch", str(batched_id), "--json").stdout)
+    assert finished["params"]["batch_size"] == 2
+    assert [r["outcome"] != "failed" for r in finished["query_results"]] == [True, True]
     none = remote.run("expand", "--robot", "coman_arm")
     assert failed_cleanly(none) and "--query" in none.output
     queries.write_text('{"queries": []}')

@@ -58,6 +58,28 @@ def test_stored_cmp_reads_back_bit_exact(database: Database) -> None:
     assert back.dmp.to_dict() == original.dmp.to_dict()
 
 
+def test_a_learned_row_is_a_gpr_example_in_the_space_of_its_column(database: Database) -> None:
+    """db.repository.generalize.learned_example: the one row -> GPR example conversion."""
+    from db.repository import generalize
+
+    tagged = Cmp(**{**_cmp(1, with_tp=True).__dict__, "metadata": {"query_space": "other"}})
+    cmp_id = _create(database, tagged, status=CmpStatus.LEARNED)
+    with database.read() as session:
+        (record,) = generalize.learned_cmps(session, robot=ROBOT, query_space="goal_offset")
+        assert record.id == cmp_id
+        assert (
+            generalize.learned_cmps(session, robot=ROBOT, query_space="goal_offset", query_dim=3)
+            == []
+        )
+        example = generalize.learned_example(record, 4)
+        assert example.metadata == {}  # the column is the authority, not the stale tag
+        assert example.tp is not None and example.c.tolist() == [0.1, 0.0]
+        record.tp = None  # what a hand-edited row could hold
+        with pytest.raises(InvalidInputError, match=r"examples\[4\]\.tp"):
+            generalize.learned_example(record, 4)
+        session.rollback()
+
+
 def test_query_dimension_is_fixed_per_robot_and_space(database: Database) -> None:
     _create(database, _cmp(1, (0.1, 0.0)))
     with pytest.raises(InvalidInputError) as error:

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from server.learning.protocols.hammer import (
-    BELOW_TABLE_M,
     pre_contact_steps,
+    strike_demo,
     strike_dmp,
     table_top_z_m,
 )
@@ -94,8 +94,9 @@ def test_both_backends_measure_the_same_strike(hammer_scene, strike) -> None:
             records[engine] = sim.execute([strike, strike], tps)
     for batch, loop in zip(records["exact"], records["reference"], strict=True):
         assert np.abs(batch.p_m - loop.p_m).max() < 1e-12  # m: the same trajectory
-        assert np.abs(batch.contact_force_n - loop.contact_force_n).max() < 1e-9  # N
-        assert batch.peak_contact_force_n > 50.0  # N: the head hits the table (~345 N)
+        # N: 1e-9 of the ~1 kN peak (measured 8e-9 N: the 2 ms contact amplifies rounding)
+        assert np.abs(batch.contact_force_n - loop.contact_force_n).max() < 1e-6
+        assert batch.peak_contact_force_n > 50.0  # N: the head hits the table
         assert (batch.contact_force_n[: strike.n_steps // 2] == 0.0).all()  # not lifting
     first, second = records["exact"]
     assert np.abs(first.contact_force_n - second.contact_force_n).max() > 1.0  # N: not shared
@@ -126,13 +127,20 @@ def test_hammer_scene_is_as_stated(hammer_scene) -> None:
     assert hammer_scene.environment_bodies == ("table",)
 
 
-def test_strike_goes_a_little_below_the_table(hammer_scene, strike) -> None:
+def test_strike_stops_at_the_table(hammer_scene, strike) -> None:
+    """The demonstration is clamped to the table top; the DMP rounds the stop off and dips
+    under it by less than 1 mm (measured 0.77 mm)."""
     table = table_top_z_m(hammer_scene)
+    times, demo = strike_demo(hammer_scene)
+    assert demo[:, 2].min() == pytest.approx(table, abs=1e-12)  # m: never inside the table
     lowest = float(strike.p_d_m[:, 2].min())
-    assert abs(table - lowest - BELOW_TABLE_M) < 2e-3  # m: the DMP keeps the demo's 2 cm
+    assert 0.0 < table - lowest < 1e-3  # m
+    assert abs(strike.p_d_m[-1, 2] - table) < 2e-4  # m: it holds on the top
     n_pre = pre_contact_steps(strike, table)
     assert strike.p_d_m[n_pre - 1, 2] >= table > strike.p_d_m[n_pre, 2]
-    assert strike.p_dot_d_m_s[n_pre, 2] < -0.3  # m/s: it strikes, it does not land
+    touch = int(np.flatnonzero(demo[:, 2] <= table)[0])
+    speed = (demo[touch - 2, 2] - demo[touch - 1, 2]) / (times[1] - times[0])
+    assert speed > 0.3  # m/s: it strikes, it does not land (measured 0.48)
 
 
 def test_obstacle_scene_blocks_the_first_reach() -> None:

@@ -20,6 +20,7 @@ from server.learning.generalize import (
     GprCache,
     GprModel,
     QuerySpace,
+    space_for,
 )
 from server.learning.gpr.hyper import (
     DEFAULT_LENGTH_SCALE,
@@ -256,6 +257,15 @@ def test_query_space_values() -> None:
         with pytest.raises(InvalidInputError) as caught:
             QuerySpace(name, dims)
         assert caught.value.field == field
+
+
+def test_a_stored_name_and_dimension_give_one_space() -> None:
+    """space_for is the one reading of a row's (query_space, query_dim): API and jobs."""
+    assert space_for("goal_offset", 2) is GOAL_OFFSET_2D
+    assert space_for("goal_offset", 3) is GOAL_OFFSET_3D
+    assert space_for("goal_duration_payload", 4) is GOAL_DURATION_PAYLOAD
+    assert space_for("goal_offset", 1) == QuerySpace("goal_offset", ("c0",))  # unknown dim
+    assert space_for("custom", 2).dims == ("c0", "c1")
 
 
 class _CountingFit:

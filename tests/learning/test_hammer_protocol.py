@@ -1,4 +1,6 @@
-"""The `hammer` protocol end to end on coman_arm (about 5 s): what it reports and how."""
+"""The `hammer` protocol end to end on coman_arm (about 6 s): what it reports and how.
+
+Figures measured with the 2 ms scene contact (scenes.SCENE_SOLREF) and the clamped strike."""
 
 from __future__ import annotations
 
@@ -7,7 +9,11 @@ import json
 import numpy as np
 import pytest
 
-from server.learning.protocols.hammer import PRE_CONTACT_MEAN_ERROR_M, run_hammer
+from server.learning.protocols.hammer import (
+    PRE_CONTACT_MEAN_ERROR_M,
+    run_hammer,
+    strike_speed_m_s,
+)
 from server.learning.robots import load_robot
 
 KEYS = {
@@ -53,17 +59,44 @@ def test_stiff_is_matched_to_the_cmp_before_contact(report) -> None:
 
 def test_both_controllers_hit_the_table(report) -> None:
     n_pre = report.pre_contact_steps
-    for outcome in (report.cmp, report.stiff, report.learned_in_air):
+    for outcome in (report.cmp, report.stiff, report.learned_in_air, report.learned_in_air_stiff):
         force = outcome.record.contact_force_n
-        assert outcome.peak_force_n > 50.0 and outcome.impulse_ns > 1.0  # N, N s
+        assert outcome.peak_force_n > 50.0 and outcome.impulse_ns > 0.3  # N, N s (min 0.6)
         assert not force[: n_pre - 50].any()  # no contact until the last 50 ms before
+
+
+def test_learned_on_the_table_the_cmp_strikes_faster(report) -> None:
+    """Eq. 13 learns from the contact phase (the table holds the arm up and stops the face
+    while the desired path goes on), so at the matched pre-contact error the CMP strikes at
+    0.88 m/s against stiff's 0.36 m/s, and its peaks are higher: raw 936 vs 572 N, 10 ms
+    mean 170 vs 141 N. The goal (<= 0.5) is not met in this comparison; these bounds hold
+    the measured figures."""
+    cmp, stiff = report.cmp, report.stiff
+    assert strike_speed_m_s(cmp.record) > 2.0 * strike_speed_m_s(stiff.record)
+    assert 1.3 < cmp.peak_force_n / stiff.peak_force_n < 2.0  # measured 1.64
+    assert 1.0 < cmp.smoothed_peak_n / stiff.smoothed_peak_n < 1.5  # measured 1.21
+
+
+def test_at_equal_strike_speed_the_cmp_halves_the_force(report) -> None:
+    """Learned in the air, both strike at about the demonstrated speed (0.33 vs 0.38 m/s);
+    the 10 ms mean force of the CMP is 0.34 x stiff's (46 vs 136 N): the goal, on the force
+    a sensor reports. The raw 1 ms peak is the impact's momentum over the 2 ms contact,
+    inertial, and is not halved (0.79: 392 vs 495 N)."""
+    cmp, stiff = report.learned_in_air, report.learned_in_air_stiff
+    assert abs(stiff.mean_error_m - cmp.mean_error_m) < 0.01 * cmp.mean_error_m
+    v_cmp, v_stiff = strike_speed_m_s(cmp.record), strike_speed_m_s(stiff.record)
+    assert abs(v_cmp - v_stiff) < 0.2 * v_stiff  # m/s: equal within 20 % (measured 13 %)
+    assert cmp.smoothed_peak_n < 0.5 * stiff.smoothed_peak_n  # the goal; measured 0.34
+    assert 0.6 < cmp.peak_force_n / stiff.peak_force_n < 1.0  # raw: measured 0.79
 
 
 def test_obstacle_compliance_cuts_the_push_not_the_impact(report) -> None:
     """Free-space errors matched; the CMP's impulse on the box is a fraction of stiff's
-    (measured 18 vs 151 N s); the first-millisecond impact peak is inertial (measured
-    388 vs 389 N at the 4 ms contact), so its ratio is not asserted here."""
+    (measured 18 vs 160 N s) and so is its 10 ms mean force (99 vs 425 N: 0.23, the goal);
+    the first-millisecond peak is inertial (826 vs 831 N at the 2 ms contact)."""
     cmp, stiff = report.obstacle_cmp, report.obstacle_stiff
     assert abs(stiff.mean_error_m - cmp.mean_error_m) < 0.01 * cmp.mean_error_m
-    assert cmp.impulse_ns < 0.5 * stiff.impulse_ns
-    assert cmp.peak_force_n > 0.0 and stiff.peak_force_n > 0.0
+    assert cmp.impulse_ns < 0.2 * stiff.impulse_ns  # measured 0.11
+    assert cmp.smoothed_peak_n < 0.5 * stiff.smoothed_peak_n  # the goal; measured 0.23
+    assert 0.9 < cmp.peak_force_n / stiff.peak_force_n < 1.1  # raw: measured 0.99
+    assert report.obstacle_tp_stiff.smoothed_peak_n > 0.9 * stiff.smoothed_peak_n  # the gains

@@ -1,4 +1,4 @@
-"""The viewer's DB-backed provider (server/jobs/viewer_source.py) and which job it follows."""
+"""The viewer's DB-backed provider (web_viewer/database.py) and which job it follows."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ import pytest
 from db.engine import Database
 from db.migrate import upgrade
 from db.repository.jobs import add_iteration, create_job
-from server.jobs.viewer_source import DatabaseViewerProvider
-from tests.utils import free_port
+from tests.utils import free_port, iteration_trajectory
 from web_viewer import InMemoryProvider, JobSummary, LiveView
+from web_viewer.database import DatabaseViewerProvider
 from web_viewer.frames import followed_job
 
 N, NQ, N_BASIS = 6, 4, 10
@@ -18,18 +18,7 @@ METRICS = {"max_error_m": 0.0, "final_error_m": 0.0, "peak_torque_nm": 0.0}
 
 
 def trajectory(seed: int, *, met: bool = False) -> dict:
-    """What server/jobs/progress.py persists per iteration (seeded values)."""
-    rng = np.random.default_rng(seed)
-    return {
-        "times_s": np.linspace(0.0, 0.5, N).tolist(),
-        "positions_m": rng.normal(size=(N, 3)).tolist(),
-        "desired_m": rng.normal(size=(N, 3)).tolist(),
-        "qpos": rng.normal(size=(N, NQ)).tolist(),
-        "tp_executed_w": np.full((NQ, N_BASIS), float(seed)).tolist(),
-        "tp_tau_s": 0.5,
-        "tp_alpha_s": 2.0,
-        "met": met,
-    }
+    return iteration_trajectory(seed, n=N, nq=NQ, n_basis=N_BASIS, met=met)
 
 
 @pytest.fixture

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Response
+from starlette.concurrency import run_in_threadpool
 
+from db.engine import Database
 from db.models import CmpRecord, CmpStatus, Provenance
 from db.repository import cmp_queries as queries
 from db.repository import cmps as repo
@@ -14,7 +16,14 @@ from db.repository.robots import ensure_robot
 from server.api.auth import WRITE_ACCESS, Admin
 from server.api.cache import PublicJsonCache
 from server.api.convert import cmp_public
-from server.api.deps import CacheDep, CatalogDep, DatabaseDep, ReadSessionDep, SessionDep
+from server.api.deps import (
+    CacheDep,
+    CatalogDep,
+    DatabaseDep,
+    ReadSessionDep,
+    SessionDep,
+    on_database,
+)
 from server.api.errors import QueryParameterError, field_prefix, fields_renamed
 from server.api.schemas.cmps import (
     MAX_SAMPLES,
@@ -75,8 +84,8 @@ def create_cmp(
 
 
 @router.get("", response_model=CmpsPublic, responses=problem_responses(422))
-def list_cmps(
-    session: ReadSessionDep,
+async def list_cmps(
+    database: DatabaseDep,
     catalog: CatalogDep,
     cache: CacheDep,
     robot: str | None = None,
@@ -88,8 +97,10 @@ def list_cmps(
     """One page of CMPs (full records) ordered by id; ``count`` covers all pages."""
     if robot is not None and robot not in catalog.names():
         raise QueryParameterError("robot", f"unknown robot {robot!r}")
-    keys, count = queries.list_cmp_versions(
-        session,
+    keys, count = await on_database(
+        database,
+        _page_keys,
+        database,
         robot=robot,
         status=None if status is None else CmpStatus(status),
         query_space=query_space,
@@ -98,25 +109,43 @@ def list_cmps(
     )
     bodies = {cmp_id: cache.get(cmp_id, version) for cmp_id, version in keys}
     missing = [cmp_id for cmp_id, body in bodies.items() if body is None]
-    for record in queries.get_cmps(session, cmp_ids=missing):
-        bodies[record.id] = _cache_public(cache, record)
+    if missing:  # up to a page of records to serialize: never on the event loop
+        bodies.update(await run_in_threadpool(_fill, database, cache, missing))
     # Under READ COMMITTED (PostgreSQL) a row may be deleted between the two queries: it is
     # left out rather than answered from a stale cache entry.
     data = b",".join(body for body in bodies.values() if body is not None)
     return Response(b'{"data":[%b],"count":%d}' % (data, count), media_type="application/json")
 
 
+def _page_keys(database: Database, **filters: Any) -> tuple[list[tuple[int, int]], int]:
+    with database.read() as session:
+        return queries.list_cmp_versions(session, **filters)
+
+
+def _fill(database: Database, cache: PublicJsonCache, cmp_ids: list[int]) -> dict[int, bytes]:
+    with database.read() as session:
+        return {r.id: _cache_public(cache, r) for r in queries.get_cmps(session, cmp_ids=cmp_ids)}
+
+
 @router.get("/{cmp_id}", response_model=CmpPublic, responses=problem_responses(404))
-def read_cmp(cmp_id: RowId, database: DatabaseDep, cache: CacheDep) -> Response:
+async def read_cmp(cmp_id: RowId, database: DatabaseDep, cache: CacheDep) -> Response:
     # The hot path: one integer from the database over a plain connection (no ORM session),
     # the body from memory (see api.cache).
-    with database.engine.connect() as connection:
-        version = queries.get_cmp_version(connection, cmp_id=cmp_id)
+    version = await on_database(database, _version, database, cmp_id)
     body = cache.get(cmp_id, version)
     if body is None:
-        with database.read() as session:
-            body = _cache_public(cache, queries.get_cmp(session, cmp_id=cmp_id))
+        body = await run_in_threadpool(_record_body, database, cache, cmp_id)
     return Response(body, media_type="application/json")
+
+
+def _version(database: Database, cmp_id: int) -> int:
+    with database.engine.connect() as connection:
+        return queries.get_cmp_version(connection, cmp_id=cmp_id)
+
+
+def _record_body(database: Database, cache: PublicJsonCache, cmp_id: int) -> bytes:
+    with database.read() as session:
+        return _cache_public(cache, queries.get_cmp(session, cmp_id=cmp_id))
 
 
 def _cache_public(cache: PublicJsonCache, record: CmpRecord) -> bytes:

@@ -1,9 +1,16 @@
 from __future__ import annotations
 
+import asyncio
+import math
+import time
+from dataclasses import dataclass, field
+
 from fastapi import APIRouter, Request, Response
 from pydantic import BaseModel, Field
-from sqlalchemy import text
+from starlette.concurrency import run_in_threadpool
 
+from db.engine import Database
+from db.repository.health import ping
 from server import __version__
 from server.api import viewer_proxy
 
@@ -20,18 +27,49 @@ class HealthPublic(BaseModel):
     )
 
 
+#: How long a database check stands for the next health requests [s].
+HEALTH_DB_CHECK_S = 1.0
+
+
+@dataclass
+class DatabaseProbe:
+    """``SELECT 1`` at most once per ``HEALTH_DB_CHECK_S``: under a load of health checks the
+    answer stays at most that old, and the route needs no worker thread or connection."""
+
+    checked_at: float = -math.inf
+    answers: bool = True
+    _lock: asyncio.Lock = field(default_factory=asyncio.Lock)
+
+    async def check(self, database: Database) -> bool:
+        if time.monotonic() - self.checked_at < HEALTH_DB_CHECK_S:
+            return self.answers
+        async with self._lock:  # one probe at a time; the others take its answer
+            if time.monotonic() - self.checked_at >= HEALTH_DB_CHECK_S:
+                self.answers = await run_in_threadpool(_answers, database)
+                self.checked_at = time.monotonic()
+        return self.answers
+
+
+def _answers(database: Database) -> bool:
+    try:
+        ping(database)
+    except Exception:  # any driver error means the same to a client: no database
+        return False
+    return True
+
+
 @router.get("/health")
-def read_health(request: Request, response: Response) -> HealthPublic:
-    settings = request.app.state.settings
-    backend = settings.database_url.split(":", 1)[0].split("+", 1)[0]
+async def read_health(request: Request, response: Response) -> HealthPublic:
+    state = request.app.state
+    backend = state.settings.database_url.split(":", 1)[0].split("+", 1)[0]
     viewer_url = viewer_proxy.public_url(request)
     status = "ok"
-    database = getattr(request.app.state, "db", None)
+    database = getattr(state, "db", None)
     if database is not None:
-        try:
-            with database.engine.connect() as connection:
-                connection.execute(text("SELECT 1"))
-        except Exception:  # any driver error means the same to a client: no database
+        probe = getattr(state, "health_probe", None)
+        if probe is None:
+            probe = state.health_probe = DatabaseProbe()
+        if not await probe.check(database):
             status = "degraded"
             response.status_code = 503
     return HealthPublic(status=status, version=__version__, database=backend, viewer_url=viewer_url)
@@ -53,8 +91,7 @@ def read_readiness(request: Request, response: Response) -> ReadyPublic:
     state = request.app.state
     checks: dict[str, CheckPublic] = {}
     try:
-        with state.db.engine.connect() as connection:
-            connection.execute(text("SELECT 1"))
+        ping(state.db)
         checks["database"] = CheckPublic(ok=True, detail="answers")
     except Exception as exc:
         checks["database"] = CheckPublic(ok=False, detail=f"no answer: {type(exc).__name__}")

@@ -36,8 +36,9 @@ from server.api.schemas.jobs import (
     QueryResultPublic,
 )
 from server.jobs.examples import learned_examples
-from server.jobs.spaces import check_expand_query, default_expand_space, space_for
+from server.jobs.spaces import check_expand_query, default_expand_space
 from server.learning.errors import InvalidInputError
+from server.learning.gpr.space import space_for
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
 MAX_PAGE = 200

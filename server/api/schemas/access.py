@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal
+from typing import Any
 
 from pydantic import BaseModel, Field
 
+from db.vocabulary import RoleName
 from server.api.schemas.common import STRICT_INPUT
-
-RoleName = Literal["reader", "writer", "admin"]
 
 
 class KeyCreate(BaseModel):

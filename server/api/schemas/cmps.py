@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated, Literal
+from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field
 from pydantic.json_schema import JsonDict
 
+from db.vocabulary import CmpStatusName, ProvenanceName
 from server.api.schemas.common import MAX_ROW_ID, STRICT_INPUT, Int, Matrix, Metadata, Vector
 
-CmpStatusName = Literal["untrained", "learned"]
-ProvenanceName = Literal["zero", "generalized", "learned_from_generalized", "imported"]
 QuerySpace = Annotated[
     str,
     Field(

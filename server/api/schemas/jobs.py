@@ -7,11 +7,9 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from db.vocabulary import ExpandOutcomeName, JobStatusName
 from server.api.schemas.common import INTEGRAL, MAX_ROW_ID, STRICT_INPUT, Int, Matrix
 
-JobStatusName = Literal[
-    "queued", "running", "succeeded", "partial", "failed", "cancelled", "interrupted"
-]
 EngineName = Annotated[
     Literal["exact", "reference"],
     Field(
@@ -43,6 +41,8 @@ EC = Annotated[
     ),
 ]
 MaxIterations = Annotated[int | None, Field(ge=1, le=100), INTEGRAL]
+#: The most queries of an expand job learned side by side (one batch of the engine).
+MAX_BATCH_SIZE = 64
 
 
 class LearnJobCreate(BaseModel):
@@ -102,6 +102,17 @@ class ExpandJobCreate(BaseModel):
             "offsets, or (dx, dy, duration_s, payload_kg).",
         ),
     ]
+    batch_size: Int = Field(
+        default=1,
+        ge=1,
+        le=MAX_BATCH_SIZE,
+        description="Queries per round. 1 (default): the paper's sequential expansion, each "
+        "query generalized from every CMP stored before it. B > 1 (a deviation, opt-in): "
+        "rounds of up to B consecutive queries of one payload are generalized from the same "
+        "database and learned side by side in one batch of the engine, so queries of one "
+        "round do not see each other's CMPs (on an empty database the whole first round "
+        "starts from zero TPs), for less wall time.",
+    )
     e_c: EC = None
     max_iterations: MaxIterations = None
     engine: EngineName | None = None
@@ -126,7 +137,7 @@ class QueryResultPublic(BaseModel):
     """How one query of an expand job ended."""
 
     index: int = Field(description="Position of the query in the job's queries.")
-    outcome: Literal["stored_generalized", "learned", "failed"] = Field(
+    outcome: ExpandOutcomeName = Field(
         description="stored_generalized: the GPR estimate met e_c at once (0 iterations)"
     )
     cmp_id: int | None
@@ -163,6 +174,8 @@ class JobIterationMetrics(BaseModel):
     """One execution's metrics: a ``JobIterationRecord``'s columns, 1:1 (the data of the
     SSE ``iteration`` event)."""
 
+    # The metric names are db.iteration.METRIC_FIELDS (tests/db/test_iteration.py holds them).
+
     model_config = ConfigDict(from_attributes=True)
 
     iteration: int
@@ -178,6 +191,7 @@ class JobIterationMetrics(BaseModel):
 
 class JobIterationPublic(JobIterationMetrics):
     tp_w: Matrix | None
+    #: ``db.iteration.IterationTrajectory.to_dict()`` as the row holds it (passed through).
     trajectory: dict[str, Any] | None = Field(
         description="The execution's path and curves; null unless asked for (?include=trajectory)"
     )

@@ -115,6 +115,11 @@ class GprCache:
             thread.join(timeout_s)
         return not any(thread.is_alive() for thread in threads)
 
+    def cached(self, robot: str, space: QuerySpace, version: Hashable) -> GprModel | None:
+        """The model already fitted for ``robot`` and ``space`` at ``version``, else None:
+        never fits or updates (a caller on an event loop asks this first)."""
+        return self._lookup(self._key(robot, space, version), version)
+
     def _lookup(self, key: Key, version: Hashable) -> GprModel | None:
         with self._lock:
             entry = self._entries.get(key)

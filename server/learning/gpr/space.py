@@ -88,6 +88,18 @@ GOAL_OFFSET_3D = QuerySpace("goal_offset", ("dx_m", "dy_m", "dz_m"))
 GOAL_DURATION_PAYLOAD = QuerySpace(
     "goal_duration_payload", ("dx_m", "dy_m", "duration_s", "payload_kg")
 )
+#: The spaces whose dimensions have names, by (name, dimension): the one list of them that
+#: the API, the jobs and the database's rows (which store name and dimension only) share.
+KNOWN_SPACES: Mapping[tuple[str, int], QuerySpace] = {
+    (space.name, space.n_dims): space
+    for space in (GOAL_OFFSET_2D, GOAL_OFFSET_3D, GOAL_DURATION_PAYLOAD)
+}
+
+
+def space_for(name: str, dim: int) -> QuerySpace:
+    """The space of a stored (name, dimension): a known one, else dimensions c0, c1, ..."""
+    known = KNOWN_SPACES.get((name, dim))
+    return known if known is not None else QuerySpace(name, tuple(f"c{i}" for i in range(dim)))
 
 
 def query_matrix(queries: ArrayLike, space: QuerySpace, field: str = "queries") -> FloatArray:

@@ -4,6 +4,9 @@ The matrices here are small (n <= ~1000): BLAS threads gain little on them, and 
 2-core machine OpenBLAS's spinning threads made a 1,000-example fit 7x slower (14.6 s vs
 2.1 s measured). The limit is process-wide, so overlapping users are reference-counted: the
 first sets it, the last restores the previous setting.
+
+A service pins the limit once for its whole process (:func:`pin_single_threaded_blas`):
+setting and restoring it around every prediction cost a fifth of a /generalize request.
 """
 
 from __future__ import annotations
@@ -19,11 +22,28 @@ _lock = threading.Lock()
 _users = 0
 _controller: ThreadpoolController | None = None
 _restore: Any = None
+_pinned = False
+
+
+def pin_single_threaded_blas() -> None:
+    """One BLAS thread for the rest of this process; :func:`single_threaded_blas` then costs
+    nothing. For processes that only ever do small GPR work (the API)."""
+    global _controller, _pinned
+    with _lock:
+        if _pinned:
+            return
+        if _controller is None:
+            _controller = ThreadpoolController()
+        _controller.limit(limits=1, user_api="blas")  # never restored
+        _pinned = True
 
 
 @contextmanager
 def single_threaded_blas() -> Iterator[None]:
     global _users, _controller, _restore
+    if _pinned:
+        yield
+        return
     with _lock:
         if _users == 0:
             if _controller is None:

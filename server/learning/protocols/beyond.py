@@ -34,8 +34,8 @@ def _learn_query(
     duration = float(c[2]) if c.size > 2 else 1.0
     payload = float(c[3]) if c.size > 3 else 0.0
     (plan,) = plans_for(robot, [reach_dmp(robot, np.array([c[0], c[1], 0.0]), duration)])
-    if tp0 is not None:  # the TP is tied to the plan's execution time
-        tp0 = TorquePrimitive(w=tp0.w, tau_s=plan.tau_s, alpha_s=plan.alpha_s)
+    if tp0 is not None:
+        tp0 = plan.retime(tp0)
     with make_engine(robot, payload_kg=payload) as engine:
         (result,) = learn(
             engine, [plan], None if tp0 is None else [tp0], config, check_first=tp0 is not None

@@ -1,19 +1,43 @@
 """Experiment 3, the `hammer` protocol (Fig. 6), and the unforeseen collision.
 
-Hammering, in ``<arm>_hammer``: the DMP of a lift-and-strike of the hammer's face (lift
-``LIFT_M`` in ``LIFT_S``, strike in ``STRIKE_S`` to ``BELOW_TABLE_M`` under the table top,
-hold ``HOLD_S``; two min-jerk segments) is learned from a zero TP on the low gains, with no
-model of the hammer. e_c is judged on the pre-contact part: the steps before the desired
-path crosses the table top. After that the desired path lies inside the table and the
-error is the depth the table denies: a controller that "tracked" it would be one that
-presses hard, which is what the comparison measures. The learned CMP (a) is compared with
-(b) the stiff preset without a TP, scaled (K_p x f, K_d x sqrt f) until its pre-contact mean
-error equals the CMP's (:func:`~server.learning.protocols.scored.match_stiff_to_error`).
-Both are executed with their TP fixed; the contact force's peak (per 1 ms step), its 10 ms
-smoothed peak and its impulse. Ablation (``learned_in_air``): the same strike learned with
-the hammer and no table, then run on the table. While learning on the table the TP also
-learns to press the face into it (the error there is the denied depth), which speeds up the
-strike before contact; learned in the air it hits at the demonstrated speed.
+Hammering, in ``<arm>_hammer``: the DMP of a demonstrated lift-and-strike of the hammer's
+face (lift ``LIFT_M`` in ``LIFT_S``; a min-jerk swing of ``STRIKE_S`` aimed ``BELOW_TABLE_M``
+under the table top; hold ``HOLD_S``). The demonstration records where the hammer went: the
+face stops at the table top (0.48 m/s there), so the path is clamped to it and no part of it
+lies inside the table (the DMP's 30 basis functions round the stop off over ~20 ms and dip
+< 1 mm below). The TP is learned from zero on the low gains, table present (as in Fig. 6),
+with no model of the hammer. e_c is judged on the pre-contact part: the steps before the
+desired path first goes below the table top. The learned CMP (a) is compared with (b) the
+stiff preset without a TP, scaled (K_p x f, K_d x sqrt f) until its pre-contact mean error
+equals the CMP's (:func:`~server.learning.protocols.scored.match_stiff_to_error`). Both run
+with their TP fixed.
+
+Force measures (all from mj_contactForce, |net force on the robot|): the raw peak (one 1 ms
+step), the peak of the 10 ms mean, the impulse, and the strike speed (face's z velocity on
+the step before the first contact). The raw peak is the solver's: a steel face on wood is
+stiffer than a 1 ms step resolves (``server.learning.robots.scenes``), so it follows the
+contact time constant (2 ms: CMP 936 N, stiff 572 N; 4 ms: 545, 257 N). The 10 ms mean is
+the momentum handed over in the impact plus what the controller pushes in the next
+milliseconds, i.e. what the paper's *estimated* (joint-torque based, low bandwidth) force
+shows (a 10 ms mean is -3 dB at 44 Hz); it moves < 10 % between 2 and 4 ms (CMP 170 / 182 N,
+stiff 140 / 132 N).
+
+Learning with the table, eq. 13 also learns from the contact phase, where the table holds
+the arm and hammer up and stops the face while the desired path still moves down (e_dot
+points down). So the TP there lacks the upward torque of free flight, and the basis functions
+carry that into the last ~20 ms of the swing: run without the table, the table-learned TP
+drives the face 54 mm under the table top by 0.8 s (the in-air learned TP: < 2 mm). At the
+same pre-contact mean error the CMP then strikes faster than the stiff controller (0.88 vs
+0.36 m/s). Ablation (``learned_in_air``): the same strike learned with the hammer and no
+table, run on the table, against the stiff preset matched to *its* pre-contact error: both
+strike at about the same speed (0.33 vs 0.38 m/s), the equal-speed comparison the matched
+errors are meant to give.
+
+iiwa14 diverges at the first impact: its hammer is held 0.25 m out from a 40 N m wrist (A6),
+and eq. 13's signal during the impact (beta_t = 1050 N s/m times the ~0.9 m/s the table takes
+out of the face) is 2.5-7 x the motor limits; the online TP saturates the wrist, the hammer
+pivots about it (13 cm error) and the weights run away. With the handle along +-y (the impact
+torque off A6) it converges in 3 iterations.
 
 Unforeseen collision: a reach CMP (target 0, +x 14 cm) learned on the bare arm in free space,
 then executed in ``<arm>_obstacle``; the stiff preset without a TP matched to the CMP's
@@ -46,6 +70,7 @@ from server.learning.robots.registry import HANDLE_DIR
 from server.learning.robots.scenes import hammer_scene
 from server.learning.sim.plan import ExecutionPlan
 from server.learning.sim.plant import ImpedancePlant
+from server.learning.sim.record import ExecutionRecord
 from server.learning.validation import FloatArray
 
 LIFT_M = 0.06
@@ -67,19 +92,32 @@ def table_top_z_m(scene: Robot) -> float:
 
 
 def strike_demo(scene: Robot) -> tuple[FloatArray, FloatArray]:
-    """(times [s] Shape (n,), face positions [m] Shape (n, 3)): lift, strike, hold."""
+    """(times [s] Shape (n,), face positions [m] Shape (n, 3)): lift, strike, hold.
+
+    The swing is aimed ``BELOW_TABLE_M`` under the top; the face stops on it."""
     p0 = scene.home_ee_position_m()
     up = p0 + np.array([0.0, 0.0, LIFT_M])
     low = np.array([p0[0], p0[1], table_top_z_m(scene) - BELOW_TABLE_M])
     times = np.arange(0.0, LIFT_S + STRIKE_S + HOLD_S + 0.5 / DEMO_RATE_HZ, 1.0 / DEMO_RATE_HZ)
     lift = min_jerk(times, LIFT_S, p0, up)
     strike = min_jerk(times - LIFT_S, STRIKE_S, up, low)
+    strike[:, 2] = np.maximum(strike[:, 2], table_top_z_m(scene))  # the face stops on the top
     return times, np.where((times < LIFT_S)[:, None], lift, strike)
 
 
 def strike_dmp(scene: Robot) -> Dmp:
     times, positions = strike_demo(scene)
     return Dmp.fit(times, positions)
+
+
+def strike_speed_m_s(record: ExecutionRecord) -> float:
+    """Downward speed of the face on the step before its first contact [m/s] (0: none)."""
+    touched = np.flatnonzero(record.contact_force_n > 0.0)
+    if touched.size == 0 or touched[0] < 2:
+        return 0.0
+    k = int(touched[0])
+    dt = float(record.times_s[1] - record.times_s[0])
+    return float(record.p_m[k - 2, 2] - record.p_m[k - 1, 2]) / dt
 
 
 def pre_contact_steps(plan: ExecutionPlan, table_z_m: float) -> int:
@@ -103,6 +141,8 @@ class HammerReport:
     stiff_factor: float
     learned_in_air: Outcome
     learned_in_air_iterations: int
+    #: The stiff preset matched to the in-air CMP's pre-contact error on the table.
+    learned_in_air_stiff: Outcome
     obstacle_cmp: Outcome
     obstacle_stiff: Outcome
     obstacle_tp_stiff: Outcome
@@ -132,19 +172,17 @@ class HammerReport:
                 "impulse_stiff_ns": self.stiff.impulse_ns,
                 "peak_force_10ms_cmp_n": self.cmp.smoothed_peak_n,
                 "peak_force_10ms_stiff_n": self.stiff.smoothed_peak_n,
+                "ratio_10ms": self.cmp.smoothed_peak_n / self.stiff.smoothed_peak_n,
+                "strike_speed_cmp_m_s": strike_speed_m_s(self.cmp.record),
+                "strike_speed_stiff_m_s": strike_speed_m_s(self.stiff.record),
                 "gains_cmp": gains(self.cmp.gains),
                 "gains_stiff": gains(self.stiff.gains),
                 "stiff_factor": self.stiff_factor,
                 "table_z_m": self.table_z_m,
                 "pre_contact_s": self.pre_contact_steps * self.plan.dt_s,
-                "learned_in_air": {
-                    "iterations": self.learned_in_air_iterations,
-                    "pre_contact_mean_error_m": self.learned_in_air.mean_error_m,
-                    "peak_force_n": self.learned_in_air.peak_force_n,
-                    "ratio": self.learned_in_air.peak_force_n / self.stiff.peak_force_n,
-                    "impulse_ns": self.learned_in_air.impulse_ns,
-                    "peak_force_10ms_n": self.learned_in_air.smoothed_peak_n,
-                },
+                "learned_in_air": _pair(
+                    self.learned_in_air, self.learned_in_air_stiff, self.learned_in_air_iterations
+                ),
             },
             "obstacle": {
                 "peak_force_cmp_n": self.obstacle_cmp.peak_force_n,
@@ -159,10 +197,31 @@ class HammerReport:
                 "peak_force_10ms_cmp_n": self.obstacle_cmp.smoothed_peak_n,
                 "peak_force_10ms_stiff_n": self.obstacle_stiff.smoothed_peak_n,
                 "peak_force_10ms_tp_stiff_n": self.obstacle_tp_stiff.smoothed_peak_n,
+                "ratio_10ms": self.obstacle_cmp.smoothed_peak_n
+                / self.obstacle_stiff.smoothed_peak_n,
                 "gains_stiff": gains(self.obstacle_stiff.gains),
                 "stiff_factor": self.obstacle_stiff_factor,
             },
         }
+
+
+def _pair(cmp: Outcome, stiff: Outcome, iterations: int) -> dict[str, Any]:
+    return {
+        "iterations": iterations,
+        "pre_contact_mean_error_cmp_m": cmp.mean_error_m,
+        "pre_contact_mean_error_stiff_m": stiff.mean_error_m,
+        "peak_force_cmp_n": cmp.peak_force_n,
+        "peak_force_stiff_n": stiff.peak_force_n,
+        "ratio": cmp.peak_force_n / stiff.peak_force_n,
+        "impulse_cmp_ns": cmp.impulse_ns,
+        "impulse_stiff_ns": stiff.impulse_ns,
+        "peak_force_10ms_cmp_n": cmp.smoothed_peak_n,
+        "peak_force_10ms_stiff_n": stiff.smoothed_peak_n,
+        "ratio_10ms": cmp.smoothed_peak_n / stiff.smoothed_peak_n,
+        "strike_speed_cmp_m_s": strike_speed_m_s(cmp.record),
+        "strike_speed_stiff_m_s": strike_speed_m_s(stiff.record),
+        "kp_stiff_n_per_m": stiff.gains.kp_n_per_m,
+    }
 
 
 def _window_config(config: LearningConfig, n_pre: int, n_steps: int) -> LearningConfig:
@@ -214,6 +273,9 @@ def run_hammer(
     air = execute_once(
         scene, low, plan, air_result.tp, learning, scored_steps=n_pre, backend=backend
     )
+    air_factor, air_stiff = match_stiff_to_error(
+        scene, plan, air.mean_error_m, learning, scored_steps=n_pre
+    )
     obstacle = run_obstacle(arm, engine=engine, config=config)
     return HammerReport(
         robot=arm.name,
@@ -228,6 +290,7 @@ def run_hammer(
         stiff_factor=factor,
         learned_in_air=Outcome.of(low, air),
         learned_in_air_iterations=air_result.iterations,
+        learned_in_air_stiff=Outcome.of(scaled_stiff(scene, air_factor), air_stiff),
         obstacle_cmp=obstacle[0],
         obstacle_stiff=obstacle[1],
         obstacle_tp_stiff=obstacle[2],

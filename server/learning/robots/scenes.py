@@ -9,9 +9,19 @@ path of the first reach target (+x, 14 cm) and a collision sphere at the end eff
 
 Collision bits: scene bodies contype 0 / conaffinity 3; the tool and the end-effector
 sphere contype 2 / conaffinity 0, so they hit the scene and never the arm. coman_arm's own
-geoms never collide (contype 0); iiwa14's (contype 1) hit the scene too. Contacts with the
-scene use ``SCENE_SOLREF``: a 4 ms time constant, critically damped (MuJoCo's default is
-20 ms, a soft surface; 4 ms is a hard one at the 1 ms step, twice the 2-step minimum).
+geoms never collide (contype 0); iiwa14's (contype 1) hit the scene too.
+
+Contact with the scene: ``SCENE_SOLREF`` = (2 ms, 1), the stiffest time constant MuJoCo
+integrates at the arms' 1 ms step (it clamps any shorter one to 2 steps, ``refsafe``),
+critically damped; ``solimp`` is MuJoCo's default (impedance 0.9-0.95 over 1 mm). Why the
+stiffest: a steel face on a wooden table top is stiffer than any 1 ms step resolves. Wood
+across the grain has E ~ 1 GPa (red oak: E_L 12.5 GPa, E_R / E_L 0.15, E_T / E_L 0.08; USDA
+Wood Handbook, tables 5-1, 5-3), a flat 13.6 mm face on it k = 2 a E / (1 - nu^2) ~ 3e7 N/m,
+and with ~1 kg behind the face the contact lasts pi sqrt(m / k) ~ 0.6 ms. So the first-step
+peak force is set by the solver's time constant (MuJoCo's default 20 ms is a soft, rubbery
+surface), not by the materials: the protocol also reports a 10 ms mean, which is not
+(``server.learning.protocols.hammer``). Critical damping: wood is lossy and a hammer does not
+bounce off a table (restitution not modelled).
 """
 
 from __future__ import annotations
@@ -28,7 +38,7 @@ from server.learning.validation import FloatArray
 
 TABLE_BELOW_FACE_M = 0.05
 TABLE_HALF_SIZE_M = (0.15, 0.15, 0.02)
-SCENE_SOLREF = (0.004, 1.0)
+SCENE_SOLREF = (0.002, 1.0)
 #: The obstacle: its near face is where the end-effector sphere touches it after this much
 #: of the 14 cm reach along +x (just past the min-jerk peak speed, at 7 cm).
 OBSTACLE_CONTACT_AFTER_M = 0.08

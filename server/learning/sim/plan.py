@@ -86,6 +86,17 @@ class ExecutionPlan:
     def zero_tp(self, n_joints: int) -> TorquePrimitive:
         return TorquePrimitive.zeros(n_joints, self.n_basis, self.tau_s, self.alpha_s)
 
+    def retime(self, tp: TorquePrimitive) -> TorquePrimitive:
+        """``tp``'s weights tied to this plan's duration tau and phase constant (eq. 8-9).
+
+        The weights live on the phase s, not on time: a TP that GPR predicted (its tau is
+        regressed too, eq. 16) or that was stored for another duration is the same primitive
+        stretched to this plan. A start, not the answer: the learner corrects it.
+        """
+        retimed = TorquePrimitive(w=tp.w, tau_s=self.tau_s, alpha_s=self.alpha_s)
+        self.check_tp(retimed)
+        return retimed
+
     def check_tp(self, tp: TorquePrimitive) -> None:
         if tp.n_basis != self.n_basis or not math.isclose(tp.tau_s, self.tau_s):
             raise InvalidInputError(

@@ -1,0 +1,158 @@
+"""An expand job's rounds: queries of one engine learned side by side, resumable.
+
+A round is up to ``batch_size`` consecutive queries that share an engine (their payload)
+and a learning config (e_c per step); ``server.learning.expansion.rounds`` cuts them. Every
+query of a round is generalized from the same snapshot of the database, and all are
+learned in one batch of the engine. A query with persisted iterations (an interrupted
+round, resumed) goes on from its last persisted TP instead.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from db.engine import Database
+from db.iteration import IterationTrajectory
+from db.models import Provenance
+from db.repository.jobs import list_iterations
+from server.jobs.progress import Progress
+from server.learning.cmp import Cmp
+from server.learning.expansion import generalized_starts, learn_round
+from server.learning.gpr.space import QuerySpace
+from server.learning.learner import IterationLog, LearningConfig, LearningResult, learn
+from server.learning.sim.engine import ExactEngine
+from server.learning.sim.plan import ExecutionPlan
+from server.learning.tp import TorquePrimitive
+from server.learning.validation import FloatArray
+
+
+@dataclass(frozen=True)
+class RoundQuery:
+    """Query ``index`` of the job: its c, movement, payload [kg] and learning config."""
+
+    index: int
+    c: FloatArray
+    plan: ExecutionPlan
+    payload_kg: float
+    config: LearningConfig
+
+    @property
+    def engine_key(self) -> tuple[float, LearningConfig]:
+        """Queries of one round share this: an engine per payload, one config per call."""
+        return self.payload_kg, self.config
+
+
+@dataclass(frozen=True)
+class QueryOutcome:
+    """How one query of a round ended; ``tp`` is None unless it converged."""
+
+    query: RoundQuery
+    result: LearningResult
+    n_examples: int
+    provenance: Provenance
+
+    @property
+    def tp(self) -> TorquePrimitive | None:
+        return self.result.tp if self.result.converged else None
+
+    def summary(self) -> dict[str, Any]:
+        """The ``query_results`` fields every outcome has."""
+        return {
+            "index": self.query.index,
+            "iterations": self.result.iterations,
+            "executions": self.result.executions,
+            "initial_mean_error_m": self.result.trace[0].mean_error_m,
+            "final_mean_error_m": self.result.final.mean_error_m,
+        }
+
+
+class EngineByPayload:
+    """One open engine at a time, reopened when the payload changes. A context manager."""
+
+    def __init__(self, open_engine: Callable[[float], ExactEngine]) -> None:
+        self._open = open_engine
+        self._payload_kg: float | None = None
+        self._engine: ExactEngine | None = None
+
+    def __call__(self, payload_kg: float) -> ExactEngine:
+        if self._engine is None or payload_kg != self._payload_kg:
+            self.close()
+            self._engine, self._payload_kg = self._open(payload_kg), payload_kg
+        return self._engine
+
+    def close(self) -> None:
+        if self._engine is not None:
+            self._engine.close()
+        self._engine = self._payload_kg = None
+
+    def __enter__(self) -> EngineByPayload:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def last_tps(db: Database, job_id: int, *, first_query: int = 0) -> dict[int, TorquePrimitive]:
+    """Per query index >= ``first_query``: the TP its last persisted iteration left (resume)."""
+    with db.read() as session:
+        last = {r.query_index: r for r in list_iterations(session, job_id=job_id)}
+    tps = {}
+    for index, row in last.items():
+        if index < first_query or row.tp_w is None or row.trajectory is None:
+            continue
+        traj = IterationTrajectory.from_dict(row.trajectory)
+        tps[index] = TorquePrimitive(
+            w=np.array(row.tp_w), tau_s=traj.tp_tau_s, alpha_s=traj.tp_alpha_s
+        )
+    return tps
+
+
+def run_round(
+    engine: ExactEngine,
+    space: QuerySpace,
+    members: list[RoundQuery],
+    snapshot: list[Cmp],
+    resumed: dict[int, TorquePrimitive],
+    progress: Progress,
+) -> list[QueryOutcome]:
+    """Learn ``members`` (one round) from ``snapshot``; outcomes in query order.
+
+    ``resumed`` queries continue learning from their persisted TP (in one call of their
+    own: they start with a learning execution, the others with a check of the estimate).
+    Every execution is persisted by ``progress``, which also raises on cancellation.
+    """
+    config = members[0].config
+    outcomes: dict[int, QueryOutcome] = {}
+
+    def recorder(batch: list[RoundQuery]) -> Callable[[int, int, IterationLog], None]:
+        def on_iteration(k: int, _iteration: int, entry: IterationLog) -> None:
+            progress.record(batch[k].index, batch[k].plan, entry)
+
+        return on_iteration
+
+    again = [q for q in members if q.index in resumed]
+    if again:
+        tps = [q.plan.retime(resumed[q.index]) for q in again]
+        results = learn(engine, [q.plan for q in again], tps, config, iter_callback=recorder(again))
+        provenance = Provenance.LEARNED_FROM_GENERALIZED if snapshot else Provenance.ZERO
+        for q, result in zip(again, results, strict=True):
+            outcomes[q.index] = QueryOutcome(q, result, len(snapshot), provenance)
+    fresh = [q for q in members if q.index not in resumed]
+    if fresh:
+        starts = generalized_starts(snapshot, space, [q.c for q in fresh])
+        steps = learn_round(
+            engine,
+            space,
+            starts,
+            [q.plan for q in fresh],
+            config=config,
+            iter_callback=recorder(fresh),
+        )
+        for q, step in zip(fresh, steps, strict=True):
+            provenance = Provenance(step.provenance)
+            outcomes[q.index] = QueryOutcome(q, step.result, step.n_examples, provenance)
+    return [outcomes[q.index] for q in members]

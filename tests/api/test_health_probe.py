@@ -1,0 +1,55 @@
+"""GET /health checks the database at most once per HEALTH_DB_CHECK_S, and says so."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import pytest
+from fastapi.testclient import TestClient
+
+from db.engine import Database
+from server.api.routes import health
+
+
+@dataclass
+class FakePing:
+    """Stands in for the database ping; ``answers`` False makes the next pings fail."""
+
+    answers: bool = True
+    calls: list[bool] = field(default_factory=list)
+
+    def __call__(self, _database: Database) -> None:
+        self.calls.append(self.answers)
+        if not self.answers:
+            raise OSError("database gone")
+
+
+@pytest.fixture
+def ping(api: TestClient, monkeypatch: pytest.MonkeyPatch) -> FakePing:
+    fake = FakePing()
+    monkeypatch.setattr(health, "ping", fake)
+    monkeypatch.setattr(health, "HEALTH_DB_CHECK_S", 3600.0)
+    api.app.state.health_probe = health.DatabaseProbe()  # type: ignore[attr-defined]
+    return fake
+
+
+def test_health_reuses_a_recent_check(api: TestClient, ping: FakePing) -> None:
+    for _ in range(20):
+        assert api.get("/api/v1/health").json()["status"] == "ok"
+    assert len(ping.calls) == 1
+    ping.answers = False  # the database goes away: within the interval nothing asks it
+    assert api.get("/api/v1/health").status_code == 200
+    assert len(ping.calls) == 1
+
+
+def test_health_degrades_once_the_check_is_due(
+    api: TestClient, ping: FakePing, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    assert api.get("/api/v1/health").status_code == 200
+    ping.answers = False
+    monkeypatch.setattr(health, "HEALTH_DB_CHECK_S", 0.0)
+    response = api.get("/api/v1/health")
+    assert (response.status_code, response.json()["status"]) == (503, "degraded")
+    ping.answers = True
+    assert api.get("/api/v1/health").json()["status"] == "ok"
+    assert ping.calls == [True, False, True]

@@ -1,0 +1,44 @@
+"""The closed vocabularies are spelled once (db.vocabulary); every other spelling is its."""
+
+from __future__ import annotations
+
+from typing import get_args
+
+import pytest
+
+from db import vocabulary as v
+from server.api.schemas.access import RoleName
+from server.api.schemas.cmps import CmpStatusName, ProvenanceName
+from server.api.schemas.jobs import JobStatusName, QueryResultPublic
+from server.learning import expansion
+
+
+@pytest.mark.parametrize(
+    ("literal", "enum"),
+    [
+        (CmpStatusName, v.CmpStatus),
+        (ProvenanceName, v.Provenance),
+        (JobStatusName, v.JobStatus),
+        (QueryResultPublic.model_fields["outcome"].annotation, v.ExpandOutcome),
+        (RoleName, v.Role),
+    ],
+)
+def test_the_api_literals_are_the_enum_values(literal: object, enum: type) -> None:
+    assert get_args(literal) == tuple(member.value for member in enum)
+
+
+def test_the_learning_core_provenances_are_known() -> None:
+    """expansion.py spells three as strings (the pure core imports no db)."""
+    spelled = {
+        expansion.PROVENANCE_ZERO,
+        expansion.PROVENANCE_GENERALIZED,
+        expansion.PROVENANCE_LEARNED_FROM_GENERALIZED,
+    }
+    assert spelled == set(v.Provenance) - {v.Provenance.IMPORTED}
+
+
+def test_job_statuses_split_into_active_and_finished() -> None:
+    assert set(v.JobStatus) == v.ACTIVE_JOB_STATUSES | v.FINISHED_JOB_STATUSES
+    assert not v.ACTIVE_JOB_STATUSES & v.FINISHED_JOB_STATUSES
+    # interrupted is finished (the stream ends) but not terminal: resume continues it
+    assert {v.JobStatus.INTERRUPTED} == v.FINISHED_JOB_STATUSES - v.TERMINAL_JOB_STATUSES
