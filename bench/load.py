@@ -12,6 +12,7 @@ bounded in time and only talks to 127.0.0.1.
 
 Keys: ``load_rps`` (completed requests / wall time), ``load_errors`` (non-2xx or transport
 errors), ``load_first_generalize_ms`` (the GPR fit after a start, before the clients),
+``load_job_executions_per_s`` (the job's progress meanwhile),
 ``load_p50_ms_<op>`` and ``load_p99_ms_<op>`` per operation; where the time goes:
 ``load_server_cpu_ms_per_request``, ``load_server_cores`` and ``load_client_cores`` (the
 API's and this generator's share of a core), and ``load_server_cpu_ms_<op>`` (one request
@@ -51,12 +52,14 @@ def run() -> dict[str, float]:
         learned = LO + rng.uniform(size=(N_LEARNED, 4)) * (HI - LO)
         seed_learned(url, learned, create_robot=False)
         with serving_process(url) as (base, server):
-            _start_job(base)
+            job_id = _start_job(base)
             # Steady state is measured: the one GPR fit after a start (the first generalize)
             # is timed on its own, as load_first_generalize_ms, before the clients start.
             first_ms = asyncio.run(_first_requests(base, ids))
             server_cpu_s, client_cpu_s = cpu_seconds(server.pid), time.process_time()
+            executions_before = _executions(base, job_id)
             latencies, errors, wall_s = asyncio.run(_load(base, ids))
+            job_executions = _executions(base, job_id) - executions_before
             server_cpu_s = cpu_seconds(server.pid) - server_cpu_s
             client_cpu_s = time.process_time() - client_cpu_s
             per_op_ms = asyncio.run(_server_cpu_per_op(base, ids, server.pid))
@@ -64,6 +67,8 @@ def run() -> dict[str, float]:
     figures = {"load_rps": requests / wall_s}
     figures["load_errors"] = float(errors)
     figures["load_first_generalize_ms"] = first_ms
+    # The job beside the load runs niced (Settings.job_nice): it goes on, more slowly.
+    figures["load_job_executions_per_s"] = job_executions / wall_s
     # Where the time goes: the API process's own CPU per request (its job runs in worker
     # processes, not counted), and the share of a core it and this load generator used.
     # 1000 / load_server_cpu_ms_per_request is what one uvicorn process could serve.
@@ -77,7 +82,13 @@ def run() -> dict[str, float]:
     return figures
 
 
-def _start_job(base: str) -> None:
+def _executions(base: str, job_id: int) -> int:
+    response = httpx.get(f"{base}/jobs/{job_id}", timeout=30.0)
+    response.raise_for_status()
+    return int(response.json()["iterations_done"])
+
+
+def _start_job(base: str) -> int:
     from server.learning.protocols.setup import min_jerk_demo
     from server.learning.robots import load_robot
 
@@ -94,7 +105,9 @@ def _start_job(base: str) -> None:
         created = client.post("/cmps", json=body)
         created.raise_for_status()
         body = {"type": "learn", "cmp_id": created.json()["id"], "e_c": 1e-9, "max_iterations": 100}
-        client.post("/jobs", json=body).raise_for_status()
+        job = client.post("/jobs", json=body)
+        job.raise_for_status()
+        return int(job.json()["id"])
 
 
 async def _load(base: str, ids: list[int]) -> tuple[dict[str, list[float]], int, float]:

@@ -12,9 +12,11 @@ HEAD: a cookie travels with cross-site requests too, and those must not write.
 
 from __future__ import annotations
 
-from collections.abc import Awaitable, Callable
-from functools import cache
-from typing import Annotated
+import asyncio
+import hashlib
+from collections.abc import Awaitable, Callable, Hashable
+from functools import cache, partial
+from typing import Annotated, Any, TypeVar, cast
 
 from fastapi import Depends, HTTPException, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
@@ -25,6 +27,7 @@ from db.models import Role
 from server.access import LOCAL, KeyStore, Principal
 from server.api.schemas.common import problem_responses
 
+T = TypeVar("T")
 KEY_COOKIE = "cmpdb_key"
 _SAFE_METHODS = frozenset({"GET", "HEAD"})
 #: In the OpenAPI as the "HTTPBearer" security scheme; errors are ours, not its own.
@@ -41,7 +44,7 @@ async def principal_of(connection: HTTPConnection, key: str | None) -> Principal
     store: KeyStore = connection.app.state.keys
     required = store.required_cached()  # most requests: no thread hop, no I/O
     if required is None:
-        required = await run_in_threadpool(store.required)
+        required = await _shared(connection, "keys required", store.required)
     if not required:
         return LOCAL
     if not key:
@@ -49,10 +52,32 @@ async def principal_of(connection: HTTPConnection, key: str | None) -> Principal
             "this service needs an API key: send 'Authorization: Bearer <key>' "
             "(an admin makes keys with `cmpdb keys create --role reader --name NAME`)"
         )
-    principal = store.cached(key) or await run_in_threadpool(store.authenticate, key)
+    principal = store.cached(key)
+    if principal is None:
+        digest = hashlib.sha256(key.encode()).digest()  # the key itself is not kept around
+        principal = await _shared(connection, digest, partial(store.authenticate, key))
     if principal is None:
         raise NotAuthenticated("the API key is not valid (unknown, mistyped or revoked)")
     return principal
+
+
+async def _shared(connection: HTTPConnection, key: Hashable, call: Callable[[], T]) -> T:
+    """``call()`` in a worker thread, once for all the requests that ask for ``key`` while it
+    runs: they all take its answer (never an older one).
+
+    Every RECHECK_S the cached key count and each verified key expire for every request at
+    once; each then read the database in a thread of its own, 50 threads under the load
+    benchmark's 50 clients, all waiting for the GIL behind the event loop.
+    """
+    state = connection.app.state
+    flights: dict[Hashable, asyncio.Future[Any]] | None = getattr(state, "auth_flights", None)
+    if flights is None:
+        flights = state.auth_flights = {}
+    running = flights.get(key)
+    if running is None:
+        running = flights[key] = asyncio.ensure_future(run_in_threadpool(call))
+        running.add_done_callback(lambda _: flights.pop(key, None))
+    return cast(T, await asyncio.shield(running))
 
 
 async def get_principal(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import pytest
@@ -29,6 +30,7 @@ def ping(api: TestClient, monkeypatch: pytest.MonkeyPatch) -> FakePing:
     fake = FakePing()
     monkeypatch.setattr(health, "ping", fake)
     monkeypatch.setattr(health, "HEALTH_DB_CHECK_S", 3600.0)
+    monkeypatch.setattr(health, "HEALTH_DB_STALE_S", 3600.0)
     api.app.state.health_probe = health.DatabaseProbe()  # type: ignore[attr-defined]
     return fake
 
@@ -48,8 +50,29 @@ def test_health_degrades_once_the_check_is_due(
     assert api.get("/api/v1/health").status_code == 200
     ping.answers = False
     monkeypatch.setattr(health, "HEALTH_DB_CHECK_S", 0.0)
+    monkeypatch.setattr(health, "HEALTH_DB_STALE_S", 0.0)  # every request waits for its check
     response = api.get("/api/v1/health")
     assert (response.status_code, response.json()["status"]) == (503, "degraded")
     ping.answers = True
     assert api.get("/api/v1/health").json()["status"] == "ok"
     assert ping.calls == [True, False, True]
+
+
+def test_a_due_check_runs_behind_the_answer(
+    api: TestClient, ping: FakePing, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Past HEALTH_DB_CHECK_S but within HEALTH_DB_STALE_S: the request gets the last answer
+    and starts a check; a later request gets the check's answer."""
+    assert api.get("/api/v1/health").status_code == 200
+    ping.answers = False
+    monkeypatch.setattr(health, "HEALTH_DB_CHECK_S", 0.0)
+    first = api.get("/api/v1/health")
+    probe = api.app.state.health_probe  # type: ignore[attr-defined]
+    deadline = time.monotonic() + 10.0
+    while len(ping.calls) < 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    while probe._running is not None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert first.status_code == 200  # the last answer, not a wait
+    assert ping.calls == [True, False]
+    assert api.get("/api/v1/health").status_code == 503

@@ -3,7 +3,7 @@ from __future__ import annotations
 import asyncio
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from fastapi import APIRouter, Request, Response
 from pydantic import BaseModel, Field
@@ -29,25 +29,39 @@ class HealthPublic(BaseModel):
 
 #: How long a database check stands for the next health requests [s].
 HEALTH_DB_CHECK_S = 1.0
+#: An answer older than this is not given: the request waits for a fresh check [s].
+HEALTH_DB_STALE_S = 10.0
 
 
 @dataclass
 class DatabaseProbe:
-    """``SELECT 1`` at most once per ``HEALTH_DB_CHECK_S``: under a load of health checks the
-    answer stays at most that old, and the route needs no worker thread or connection."""
+    """``SELECT 1`` at most once per ``HEALTH_DB_CHECK_S``, answered from the last check.
+
+    Under a load of health checks the answer is at most that old (plus one check), and a
+    request never waits for a check unless the last one is older than ``HEALTH_DB_STALE_S``
+    (a first request, or an idle service): the check runs in a worker thread, which under
+    load waits for the GIL behind the event loop, and a health request queued behind it
+    measured 1 s at the 99th percentile of the load benchmark.
+    """
 
     checked_at: float = -math.inf
     answers: bool = True
-    _lock: asyncio.Lock = field(default_factory=asyncio.Lock)
+    _running: asyncio.Task[None] | None = None
 
     async def check(self, database: Database) -> bool:
-        if time.monotonic() - self.checked_at < HEALTH_DB_CHECK_S:
-            return self.answers
-        async with self._lock:  # one probe at a time; the others take its answer
-            if time.monotonic() - self.checked_at >= HEALTH_DB_CHECK_S:
-                self.answers = await run_in_threadpool(_answers, database)
-                self.checked_at = time.monotonic()
+        age_s = time.monotonic() - self.checked_at
+        if age_s >= HEALTH_DB_CHECK_S and self._running is None:
+            self._running = asyncio.create_task(self._probe(database))
+        if age_s >= HEALTH_DB_STALE_S and self._running is not None:
+            await asyncio.shield(self._running)
         return self.answers
+
+    async def _probe(self, database: Database) -> None:
+        try:
+            self.answers = await run_in_threadpool(_answers, database)
+            self.checked_at = time.monotonic()
+        finally:
+            self._running = None
 
 
 def _answers(database: Database) -> bool:
