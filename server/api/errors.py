@@ -17,6 +17,7 @@ from starlette.routing import Match
 from db.errors import RecordNotFoundError, StaleVersionError
 from server.api.schemas.common import FieldError, Problem, ProblemType
 from server.learning.errors import InvalidInputError, ModelUnavailableError
+from server.services.generalize import NothingToGeneralizeError
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
 _PROBLEM = {"$ref": "#/components/schemas/Problem"}  # registered by problem_responses
@@ -136,6 +137,10 @@ async def _on_stale(request: Request, exc: Exception) -> JSONResponse:
     return problem_response(request, 409, str(exc), kind=ProblemType.STALE_VERSION)
 
 
+async def _on_conflict(request: Request, exc: Exception) -> JSONResponse:
+    return problem_response(request, 409, str(exc))
+
+
 async def _on_model_unavailable(request: Request, exc: Exception) -> JSONResponse:
     return problem_response(request, 503, str(exc))
 
@@ -205,6 +210,7 @@ def install_problem_handlers(app: FastAPI) -> None:
         InvalidInputError: _on_invalid_input,
         RecordNotFoundError: _on_not_found,
         StaleVersionError: _on_stale,
+        NothingToGeneralizeError: _on_conflict,
         ModelUnavailableError: _on_model_unavailable,
         StarletteHTTPException: _on_http,
         Exception: _on_unexpected,
