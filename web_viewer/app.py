@@ -23,7 +23,7 @@ import viser
 
 from server.learning.robots import Robot, load_robot
 from server.learning.validation import FloatArray
-from web_viewer.camera import CameraDirector, scene_points
+from web_viewer.camera import CameraDirector, robot_points_world, scene_points
 from web_viewer.frames import JobFrames, followed_job, paths_to_draw
 from web_viewer.gui import Controls, job_line
 from web_viewer.paths import PathLayer
@@ -81,6 +81,7 @@ class LiveView:
         self._dirty = False
         self._cache: dict[str, JobFrames] = {}
         self._loaded: dict[str, Robot] = {}
+        self._robot_points: dict[str, FloatArray] = {}  # robot -> its robot_points_world
         self.robots: dict[str, RobotView] = {}
         self.paths: PathLayer | None = None
         self._paths_robot: str | None = None
@@ -181,22 +182,25 @@ class LiveView:
                 self._job_id, self._plan, self._iteration = followed, 0, None
                 self._dirty = True
             job_id = self._job_id
-        self.controls.show_jobs(jobs, job_id)
         summary = next((job for job in jobs if job.id == job_id), None)
-        line = job_line(summary)
-        if self.controls.status.content != line:
-            self.controls.status.content = line
-        if summary is None:
-            return
-        cache = self._cache.setdefault(summary.id, JobFrames())
-        # One iteration back: another movement's frame of the last iteration may be late.
-        added = cache.merge(self.provider.frames(summary.id, after=cache.last_iteration - 1))
-        # a job that finished adds no frame but now shows its last path
-        status_changed, cache.status = cache.status != summary.status, summary.status
-        with self._lock:
-            redraw, self._dirty = added or status_changed or self._dirty, False
-        if redraw:
-            self._redraw(summary, cache)
+        redraw = False
+        if summary is not None:
+            cache = self._cache.setdefault(summary.id, JobFrames())
+            # One iteration back: another movement's frame of the last iteration may be late.
+            added = cache.merge(self.provider.frames(summary.id, after=cache.last_iteration - 1))
+            # a job that finished adds no frame but now shows its last path
+            status_changed, cache.status = cache.status != summary.status, summary.status
+            with self._lock:
+                redraw, self._dirty = added or status_changed or self._dirty, False
+        # One message window per poll, not one per control, chart and path: each window
+        # wakes viser's event loop and every client, which in-process learning pays for.
+        with self.server.atomic():
+            self.controls.show_jobs(jobs, job_id)
+            line = job_line(summary)
+            if self.controls.status.content != line:
+                self.controls.status.content = line
+            if summary is not None and redraw:
+                self._redraw(summary, cache)
 
     def _load(self, name: str) -> Robot:
         if name not in self._loaded:
@@ -236,8 +240,11 @@ class LiveView:
         self.controls.show_iteration(frame.iteration)
         if self._aimed is None or self._aimed[0] != summary.id:  # a new job: aim once
             robot = self._load(summary.robot)
+            if summary.robot not in self._robot_points:  # geom boxes: once per robot
+                self._robot_points[summary.robot] = robot_points_world(robot)
             changed = self._aimed is None or self._aimed[1] != summary.robot
-            pose = self.camera.aim(*scene_points(robot, frame.desired_m), force=changed)
+            scene = scene_points(robot, frame.desired_m, self._robot_points[summary.robot])
+            pose = self.camera.aim(*scene, force=changed)
             self.paths.size_dots(pose.metres_per_px())
             self._aimed = (summary.id, summary.robot)
         paths = paths_to_draw(frames, frame, finished=summary.finished)

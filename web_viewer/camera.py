@@ -190,9 +190,14 @@ class CameraDirector:
         self._put[client.client_id] = pose
 
 
-def scene_points(robot: Robot, desired_m: FloatArray) -> tuple[FloatArray, FloatArray]:
+def scene_points(
+    robot: Robot, desired_m: FloatArray, robot_points: FloatArray | None = None
+) -> tuple[FloatArray, FloatArray]:
     """(robot, scene and desired path Shape (k, 3) [m] base frame: points Shape (p, 3),
-    world frame; the view direction Shape (3,))."""
+    world frame; the view direction Shape (3,)). ``robot_points``: the robot's
+    :func:`robot_points_world`, when the caller keeps it (it never changes)."""
     path_world = robot.base_to_world(desired_m)
-    points = np.concatenate([robot_points_world(robot), path_world])
+    if robot_points is None:
+        robot_points = robot_points_world(robot)
+    points = np.concatenate([robot_points, path_world])
     return points, view_direction(path_world, robot.base_pose[0])

@@ -1,7 +1,8 @@
 """Trajectories as in the paper's Fig. 2: desired dotted red, current blue, earlier thin grey,
 the learned one thick black; beyond the paper, a finished job's last execution that did not
 converge thick purple and the points where contacts began orange. All nodes hang under one
-frame posed base -> world."""
+frame posed base -> world; a node whose content is unchanged since it was last sent is not
+sent again (most redraws while following live change only the current and earlier paths)."""
 
 from __future__ import annotations
 
@@ -62,6 +63,8 @@ class PathLayer:
             wxyz=vtf.SO3.from_matrix(np.asarray(base_rotation, dtype=np.float64)).wxyz,
         )
         self.drawn: set[str] = set()
+        #: per node drawn: its data and style as last sent
+        self._sent: dict[str, tuple[np.ndarray, tuple[object, ...]]] = {}
         #: desired path dot size [m]; :meth:`size_dots` fits it to the camera's distance
         self.dot_m = DOT_M
         #: contact markers as last drawn, base frame [m]. Shape (c, 3)
@@ -71,33 +74,44 @@ class PathLayer:
         """Dots of :data:`DOT_PX` at a camera that shows ``metres_per_px`` [m/px]."""
         self.dot_m = max(DOT_M, DOT_PX * metres_per_px)
 
+    def _remove(self, name: str) -> None:
+        if name in self.drawn:
+            self._server.scene.remove_by_name(f"/paths/{name}")
+            self.drawn.discard(name)
+            self._sent.pop(name, None)
+
+    def _unchanged(self, name: str, data: np.ndarray, style: tuple[object, ...]) -> bool:
+        """Whether node ``name`` was last sent with this data and style; records it if not."""
+        sent = self._sent.get(name)
+        if sent is not None and sent[1] == style and np.array_equal(sent[0], data):
+            return True
+        self._sent[name] = (data, style)
+        return False
+
     def _lines(self, name: str, paths: Sequence[FloatArray], color, width_px: float) -> None:
-        node = f"/paths/{name}"
         usable = [p for p in paths if p.shape[0] >= 2]
         if not usable:
-            if name in self.drawn:
-                self._server.scene.remove_by_name(node)
-                self.drawn.discard(name)
+            self._remove(name)
             return
         # one node for all paths of a kind: one message per redraw however many iterations
+        data = np.concatenate([segments(p) for p in usable]).astype(np.float32)
+        if self._unchanged(name, data, (color, width_px)):
+            return
         self._server.scene.add_line_segments(
-            node,
-            np.concatenate([segments(p) for p in usable]).astype(np.float32),
-            color,
-            thickness=width_px,
-            thickness_units="screen",
+            f"/paths/{name}", data, color, thickness=width_px, thickness_units="screen"
         )
         self.drawn.add(name)
 
     def _points(self, name: str, points: FloatArray, color, size_m: float) -> None:
         if points.shape[0] == 0:
-            if name in self.drawn:
-                self._server.scene.remove_by_name(f"/paths/{name}")
-                self.drawn.discard(name)
+            self._remove(name)
+            return
+        data = points.astype(np.float32)
+        if self._unchanged(name, data, (color, size_m)):
             return
         self._server.scene.add_point_cloud(
             f"/paths/{name}",
-            points.astype(np.float32),
+            data,
             color,
             point_size=size_m,
             point_shape="circle",

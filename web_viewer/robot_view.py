@@ -3,7 +3,9 @@
 ``opacity`` < 1 ghosts the robot so the paths its own links cover stay visible.
 
 ``RobotView(server, model, name=...).show(qpos)`` runs forward kinematics and moves only the
-bodies that can move, so a pose update costs one position + one orientation per moving body.
+bodies that can move, so a pose update costs one position + one orientation per moving body;
+the pose already shown (a replay's hold, a paused one) costs no message and no wake-up of
+viser's event loop, which in-process learning pays for in GIL hand-offs.
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ class RobotView:
         ]
         # Bodies welded to the world (weldid 0) never move: placed once above.
         self._moving = [b for b in bodies if model.body_weldid[b] != 0]
+        self._shown: np.ndarray | None = None  # the qpos last sent
 
     @property
     def visible(self) -> bool:
@@ -66,6 +69,9 @@ class RobotView:
         q = np.asarray(qpos, dtype=np.float64)
         if q.shape != (self.model.nq,):
             raise InvalidInputError("qpos", f"expected shape ({self.model.nq},), got {q.shape}")
+        if self._shown is not None and np.array_equal(q, self._shown):
+            return
+        self._shown = q.copy()
         self._data.qpos[:] = q
         mujoco.mj_kinematics(self.model, self._data)
         with self.server.atomic():

@@ -21,6 +21,7 @@ from server.jobs.gains import compatible
 from server.learning.cmp import Cmp
 from server.learning.gpr.space import QuerySpace
 from server.learning.robots import ImpedanceGains, load_robot
+from server.learning.sim.plan import ExecutionPlan
 
 
 class NoExamplesError(LookupError):
@@ -48,6 +49,22 @@ def learned_examples(
             for row in rows
             if row.id != exclude_id and row.tp and compatible(row.gains, gains)
         ]
+
+
+def regressing_with(examples: Sequence[Cmp], plan: ExecutionPlan) -> list[Cmp]:
+    """The examples whose DMP and TP have the shapes of ``plan``'s (joints x bases).
+
+    Eq. 16 regresses the weights of every example together, so a database that also holds
+    CMPs made with other basis counts (a POST /cmps with ``n_basis``) cannot be one GPR; an
+    expand job generalizes from the examples its own movements can use, instead of failing
+    every query.
+    """
+    dmp = plan.dmp
+    return [
+        cmp
+        for cmp in examples
+        if cmp.dmp.w.shape == dmp.w.shape and cmp.tp is not None and cmp.tp.n_basis == plan.n_basis
+    ]
 
 
 class LearnedSource:

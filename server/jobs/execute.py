@@ -18,7 +18,7 @@ from db.repository.jobs import add_query_result, claim_job, finish_job, get_job
 from db.repository.robots import ensure_robot
 from db.vocabulary import ExpandOutcome
 from server import logs
-from server.jobs.examples import learned_examples
+from server.jobs.examples import learned_examples, regressing_with
 from server.jobs.gains import gains_record
 from server.jobs.progress import JobCancelledError, Progress
 from server.jobs.rounds import EngineByPayload, QueryOutcome, RoundQuery, last_tps, run_round
@@ -245,7 +245,8 @@ def _expand_job(
     )
     with EngineByPayload(lambda payload: _engine(robot, learning, payload)) as engine_for:
         for members in members_of:
-            snapshot = learned_examples(db, robot=robot.name, space=space)
+            examples = learned_examples(db, robot=robot.name, space=space)
+            snapshot = regressing_with(examples, members[0].plan)
             engine = engine_for(members[0].payload_kg)
             outcomes = run_round(engine, space, members, snapshot, resumed, progress)
             # A round's results are committed together: a resumed job starts at a round.

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import pytest
@@ -26,13 +27,15 @@ class FakePing:
 
 
 @pytest.fixture
-def ping(api: TestClient, monkeypatch: pytest.MonkeyPatch) -> FakePing:
+def ping(api: TestClient, monkeypatch: pytest.MonkeyPatch) -> Iterator[FakePing]:
     fake = FakePing()
     monkeypatch.setattr(health, "ping", fake)
     monkeypatch.setattr(health, "HEALTH_DB_CHECK_S", 3600.0)
     monkeypatch.setattr(health, "HEALTH_DB_STALE_S", 3600.0)
-    api.app.state.health_probe = health.DatabaseProbe()  # type: ignore[attr-defined]
-    return fake
+    state = api.app.state  # type: ignore[attr-defined]
+    state.health_probe = health.DatabaseProbe()
+    yield fake
+    del state.health_probe  # the shared app's next health check asks the real database
 
 
 def test_health_reuses_a_recent_check(api: TestClient, ping: FakePing) -> None:

@@ -136,3 +136,36 @@ def listening_addresses(port: int) -> set[str]:
                 words = b"".join(raw[i : i + 4][::-1] for i in range(0, len(raw), 4))
                 found.add(str(ipaddress.ip_address(words)))
     return found
+
+
+def test_an_unchanged_pose_and_unchanged_paths_are_not_sent_again(view, monkeypatch):
+    """The live view's cost to an in-process learner is its threads' wake-ups (bench viewer):
+    a replay's hold (the same pose every tick) opens no atomic block, hence no wake-up of
+    viser's event loop, and a redraw re-sends only the path nodes that changed."""
+    view.poll_once()
+    playback = view.playback
+    assert playback is not None and view.paths is not None
+    blocks = []
+    real_atomic = view.server.atomic
+
+    def counting_atomic():
+        blocks.append(1)
+        return real_atomic()
+
+    monkeypatch.setattr(view.server, "atomic", counting_atomic)
+    playback.robot.show(playback.qpos[-1])
+    playback.robot.show(playback.qpos[-1])  # held: the same pose again
+    assert len(blocks) == 1
+    playback.robot.show(playback.qpos[0])
+    assert len(blocks) == 2
+    sent = []
+    real_add = view.server.scene.add_point_cloud
+    monkeypatch.setattr(
+        view.server.scene,
+        "add_point_cloud",
+        lambda name, *a, **k: sent.append(name) or real_add(name, *a, **k),
+    )
+    view._request()  # a redraw with nothing new: the desired dots stay as sent
+    view.poll_once()
+    assert view.redraws >= 2 and sent == []
+    assert view.paths.drawn == {"desired", "earlier", "learned"}
