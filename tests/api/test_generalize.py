@@ -239,8 +239,8 @@ def test_bad_requests_name_the_field_and_change_nothing(client, database) -> Non
     nan_body = '{"robot": "coman_arm", "query": [NaN, 0.0], "persist": true}'
     nan = client.post(URL, content=nan_body, headers={"content-type": "application/json"})
     assert field_of(problem(nan, 422)) == "query.0"
-    unknown = problem(client.post(URL, json={**ok, "robot": "no_such_robot"}), 404)
-    assert "no_such_robot" in unknown["detail"]
+    unknown = problem(client.post(URL, json={**ok, "robot": "no_such_robot"}), 422)
+    assert "no_such_robot" in unknown["detail"] and field_of(unknown) == "robot"
     untrained_only = {**ok, "query": [0.0, 0.1, 0.0], "query_space": "goal_offset_z"}
     assert "goal_offset_z" in problem(client.post(URL, json=untrained_only), 409)["detail"]
     assert table_snapshot(database.engine) == before

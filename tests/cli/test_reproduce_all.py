@@ -15,6 +15,7 @@ import pytest
 from server.reports.all import AllReport, ExperimentRun, RobotRun
 from server.reports.versus import PAPER_RATIO, compare
 from tests.cli.conftest import invoke
+from tests.utils import iiwa_or_skip
 
 ROBOTS = ("coman_arm", "iiwa14")
 
@@ -31,6 +32,7 @@ def _table(markdown: str) -> dict[str, list[str]]:
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any], str]:
+    iiwa_or_skip()  # the iiwa14 model: skipped without MENAGERIE_ROOT outside CI
     out = tmp_path_factory.mktemp("report")
     result = invoke("reproduce", "all", "--out", str(out))
     assert result.exit_code == 0, result.output

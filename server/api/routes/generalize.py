@@ -13,12 +13,12 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from db.errors import RecordNotFoundError
 from db.models import Role
 from server.api.auth import Reader, forbid_unless
 from server.api.deps import CatalogDep, DatabaseDep, on_database
 from server.api.schemas.common import problem_responses
 from server.api.schemas.generalize import GeneralizationPublic, GeneralizeRequest
+from server.learning.errors import InvalidInputError
 from server.learning.generalize import GprCache
 from server.services import generalize as service
 
@@ -36,7 +36,7 @@ GprCacheDep = Annotated[GprCache, Depends(get_gpr_cache)]
 @router.post(
     "",
     response_model=GeneralizationPublic,
-    responses={201: {"model": GeneralizationPublic}, **problem_responses(404, 409, 413, 422)},
+    responses={201: {"model": GeneralizationPublic}, **problem_responses(409, 413, 422)},
 )
 async def estimate(
     body: GeneralizeRequest,
@@ -50,8 +50,8 @@ async def estimate(
     estimate as an untrained CMP with provenance ``generalized`` (``persist``: 201)."""
     if body.persist:  # a plain query only reads
         forbid_unless(principal, Role.WRITER, "generalize with persist")
-    if body.robot not in catalog.names():
-        raise RecordNotFoundError("robot", body.robot)
+    if body.robot not in catalog.names():  # a name in a body: 422, as everywhere (404: paths)
+        raise InvalidInputError("robot", f"unknown robot {body.robot!r}")
     if not body.persist:  # the hot path: no worker thread on SQLite, no response validation
         cached = await on_database(
             database,
