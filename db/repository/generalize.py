@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Hashable
 from dataclasses import dataclass
 
-from sqlalchemy import func, select
+from sqlalchemy import ColumnElement, func, select
 from sqlalchemy.orm import Session
 
 from db.models import CmpRecord, CmpStatus
@@ -79,14 +79,7 @@ def learned_cmps(
     """The learned CMPs of ``robot`` in ``query_space`` (of ``query_dim``), ordered by id."""
     conditions = [] if query_dim is None else [CmpRecord.query_dim == query_dim]
     statement = (
-        select(CmpRecord)
-        .where(
-            CmpRecord.robot == robot,
-            CmpRecord.query_space == query_space,
-            CmpRecord.status == CmpStatus.LEARNED.value,
-            *conditions,
-        )
-        .order_by(CmpRecord.id)
+        select(CmpRecord).where(*_learned(robot, query_space), *conditions).order_by(CmpRecord.id)
     )
     return list(session.scalars(statement).all())
 
@@ -110,11 +103,7 @@ def learned_revisions(session: Session, *, robot: str, query_space: str) -> dict
     alone: both columns are in ix_cmps_generalize_version)."""
     statement = (
         select(CmpRecord.id, CmpRecord.version)
-        .where(
-            CmpRecord.robot == robot,
-            CmpRecord.query_space == query_space,
-            CmpRecord.status == CmpStatus.LEARNED.value,
-        )
+        .where(*_learned(robot, query_space))
         .order_by(CmpRecord.id)
     )
     return {int(key): int(version) for key, version in session.execute(statement).all()}
@@ -129,12 +118,16 @@ def learned_cmps_by_id(
         return [row for row in rows if row.id in ids]
     statement = (
         select(CmpRecord)
-        .where(
-            CmpRecord.robot == robot,
-            CmpRecord.query_space == query_space,
-            CmpRecord.status == CmpStatus.LEARNED.value,
-            CmpRecord.id.in_(ids),
-        )
+        .where(*_learned(robot, query_space), CmpRecord.id.in_(ids))
         .order_by(CmpRecord.id)
     )
     return list(session.scalars(statement).all())
+
+
+def _learned(robot: str, query_space: str) -> tuple[ColumnElement[bool], ...]:
+    """The rows that are examples of ``robot`` in ``query_space``: learned ones."""
+    return (
+        CmpRecord.robot == robot,
+        CmpRecord.query_space == query_space,
+        CmpRecord.status == CmpStatus.LEARNED.value,
+    )

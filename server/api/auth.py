@@ -66,8 +66,8 @@ async def _shared(connection: HTTPConnection, key: Hashable, call: Callable[[], 
     runs: they all take its answer (never an older one).
 
     Every RECHECK_S the cached key count and each verified key expire for every request at
-    once; each then read the database in a thread of its own, 50 threads under the load
-    benchmark's 50 clients, all waiting for the GIL behind the event loop.
+    once; each then read the database in a thread of its own (up to one per client, 50 in
+    the load benchmark), all waiting for the GIL behind the event loop.
     """
     state = connection.app.state
     flights: dict[Hashable, asyncio.Future[Any]] | None = getattr(state, "auth_flights", None)

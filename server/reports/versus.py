@@ -129,10 +129,8 @@ def _hammer_iterations(d: dict[str, Any], _: RobotRun) -> str:
 
 
 def _in_air(d: dict[str, Any], _: RobotRun) -> str:
-    a = d["hammer"]["learned_in_air"]
-    if "peak_force_cmp_n" in a:  # with a stiff controller matched to it
-        return f"I = {a['iterations']}; {_forces(a)}"
-    return f"I = {a['iterations']}; peak {a['peak_force_n']:.0f} N, ratio to stiff {a['ratio']:.2f}"
+    a = d["hammer"]["learned_in_air"]  # with a stiff controller matched to it
+    return f"I = {a['iterations']}; {_forces(a)}"
 
 
 #: (experiment, label, the paper's figure, how to read ours)
