@@ -223,7 +223,9 @@ def reproduce_hammer(
     console.print(
         f"obstacle: peak force CMP {obstacle['peak_force_cmp_n']:.1f} N, stiff "
         f"{obstacle['peak_force_stiff_n']:.1f} N, ratio {obstacle['ratio']:.2f}; TP with stiff "
-        f"gains {obstacle['peak_force_tp_stiff_n']:.1f} N"
+        f"gains {obstacle['peak_force_tp_stiff_n']:.1f} N (a lower arm, "
+        f"{obstacle['body_region_n_per_m'] / 1e3:g} N/mm); the box rigid: ratio "
+        f"{obstacle['rigid']['ratio']:.2f}"
     )
     for path in write_hammer(report, out):
         console.print(f"wrote {path}")

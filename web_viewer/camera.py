@@ -149,6 +149,14 @@ class CameraDirector:
         self._lock = threading.Lock()
         self._scene: tuple[FloatArray, FloatArray] | None = None  # (points, direction)
         self._put: dict[int, CameraPose] = {}  # client id -> the pose last put there
+        # Set the initial camera now, before any client connects. viser's client resets its
+        # camera to the initial one, after the messages of that batch, the first time the
+        # server sets it while the page is open: the first aim() would undo its own
+        # per-client pose, leaving a page opened before the first job framed for
+        # DEFAULT_IMAGE_PX, not its own canvas (cut off on a taller one). Set from the start,
+        # it resets once, when the page mounts, and later values only move "Reset View".
+        initial = server.initial_camera
+        initial.position, initial.look_at = initial.position, initial.look_at
         server.on_client_connect(self._on_connect)
 
     def aim(self, points_world: FloatArray, direction: FloatArray, *, force: bool) -> CameraPose:

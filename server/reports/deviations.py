@@ -139,6 +139,7 @@ def fixed_deviations(report: AllReport) -> list[str]:
     """The modelling choices that differ from the paper, with their values from the code."""
     from server.learning.learner import WARM_START_BELOW, LearningConfig
     from server.learning.protocols.setup import LEARNING_RATE, REACH_DURATION_S
+    from server.learning.robots.body_region import LOWER_ARM_N_PER_M
 
     config = LearningConfig()
     rates = ", ".join(f"{k} {v}" for k, v in LEARNING_RATE["default"].items())
@@ -181,6 +182,8 @@ def fixed_deviations(report: AllReport) -> list[str]:
     out.append(
         "Exp. 3: a modelled 16 oz hammer and a table in MuJoCo" + contact + "; the 'stiff' "
         "controller is the stiff preset scaled until its pre-contact error equals the CMP's "
-        "(the paper names none); the unforeseen obstacle is a scene of ours."
+        "(the paper names none); the unforeseen obstacle is a scene of ours: a box that is "
+        f"a person's lower arm, ISO/TS 15066's {LOWER_ARM_N_PER_M / 1e3:g} N/mm spring (the "
+        "same box rigid is reported too)."
     )
     return out

@@ -115,7 +115,13 @@ def _hammer_forces(d: dict[str, Any], _: RobotRun) -> str:
 
 def _obstacle(d: dict[str, Any], _: RobotRun) -> str:
     o = d["obstacle"]
-    return f"{_forces(o)}; the TP with the stiff gains: peak {o['peak_force_tp_stiff_n']:.0f} N"
+    text = f"{_forces(o)}; the TP with the stiff gains: peak {o['peak_force_tp_stiff_n']:.0f} N"
+    r = o["rigid"]  # the obstacle is a lower arm (a spring); the same box rigid, for contrast
+    return text + (
+        f" (a {o['body_region_n_per_m'] / 1e3:g} N/mm lower arm; the box rigid: peak "
+        f"ratio {_ratio(r['peak_force_cmp_n'], r['peak_force_stiff_n'])}, 10 ms "
+        f"{_ratio(r['peak_force_10ms_cmp_n'], r['peak_force_10ms_stiff_n'])})"
+    )
 
 
 def _hammer_iterations(d: dict[str, Any], _: RobotRun) -> str:

@@ -1,6 +1,7 @@
 """The `hammer` protocol end to end on coman_arm (about 6 s): what it reports and how.
 
-Figures measured with the 2 ms scene contact (scenes.SCENE_SOLREF) and the clamped strike."""
+Figures measured with the 2 ms table contact (scenes.SCENE_SOLREF), the clamped strike and
+the obstacle as a 40 N/mm lower arm (robots.body_region)."""
 
 from __future__ import annotations
 
@@ -90,13 +91,23 @@ def test_at_equal_strike_speed_the_cmp_halves_the_force(report) -> None:
     assert 0.6 < cmp.peak_force_n / stiff.peak_force_n < 1.0  # raw: measured 0.79
 
 
-def test_obstacle_compliance_cuts_the_push_not_the_impact(report) -> None:
-    """Free-space errors matched; the CMP's impulse on the box is a fraction of stiff's
-    (measured 18 vs 160 N s) and so is its 10 ms mean force (99 vs 425 N: 0.23, the goal);
-    the first-millisecond peak is inertial (826 vs 831 N at the 2 ms contact)."""
-    cmp, stiff = report.obstacle_cmp, report.obstacle_stiff
+def test_into_a_lower_arm_the_cmp_pushes_a_fraction_of_stiff(report) -> None:
+    """Free-space errors matched, into the obstacle (ISO/TS 15066's 40 N/mm lower arm): the
+    CMP's peak is 0.21 x stiff's (92 vs 439 N), the goal; its impulse 0.15 x (17 vs 112 N s).
+    The CMP's TP with the stiff gains pushes as stiff does (360 N): the gains make it."""
+    runs = report.obstacle
+    cmp, stiff = runs.cmp, runs.stiff
     assert abs(stiff.mean_error_m - cmp.mean_error_m) < 0.01 * cmp.mean_error_m
+    assert cmp.peak_force_n < 0.5 * stiff.peak_force_n  # the goal; measured 0.21
+    assert cmp.impulse_ns < 0.3 * stiff.impulse_ns  # measured 0.15
+    assert runs.tp_stiff.peak_force_n > 0.6 * stiff.peak_force_n  # measured 0.82
+
+
+def test_into_the_rigid_box_the_first_step_is_inertial(report) -> None:
+    """The same box rigid (2 ms contact): both first-step peaks are the arm's momentum over
+    the solver's time constant (826 vs 831 N), so the raw ratio is about 1; the 10 ms mean
+    and the impulse still show the gains (99 vs 425 N: 0.23; 18 vs 160 N s)."""
+    cmp, stiff = report.obstacle.rigid_cmp, report.obstacle.rigid_stiff
+    assert 0.9 < cmp.peak_force_n / stiff.peak_force_n < 1.1  # measured 0.99
+    assert cmp.smoothed_peak_n < 0.5 * stiff.smoothed_peak_n  # measured 0.23
     assert cmp.impulse_ns < 0.2 * stiff.impulse_ns  # measured 0.11
-    assert cmp.smoothed_peak_n < 0.5 * stiff.smoothed_peak_n  # the goal; measured 0.23
-    assert 0.9 < cmp.peak_force_n / stiff.peak_force_n < 1.1  # raw: measured 0.99
-    assert report.obstacle_tp_stiff.smoothed_peak_n > 0.9 * stiff.smoothed_peak_n  # the gains

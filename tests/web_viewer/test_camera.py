@@ -95,9 +95,20 @@ class FakeCamera:
         self.image_width, self.image_height = 1024, 640
 
 
+class FakeInitialCamera:
+    """viser's initial camera: every assignment is broadcast to the connected pages."""
+
+    def __init__(self) -> None:
+        self.__dict__.update(position=np.array([3.0, 3.0, 3.0]), look_at=np.zeros(3), sent=[])
+
+    def __setattr__(self, name: str, value) -> None:
+        self.sent.append(name)
+        super().__setattr__(name, value)
+
+
 class FakeServer:
     def __init__(self) -> None:
-        self.initial_camera = SimpleNamespace(position=None, look_at=None)
+        self.initial_camera = FakeInitialCamera()
         self.clients: dict[int, SimpleNamespace] = {}
         self.connect = None
 
@@ -118,6 +129,10 @@ def test_director_aims_new_clients_and_leaves_a_moved_camera_alone():
     robot = load_robot("coman_arm")
     server = FakeServer()
     director = CameraDirector(server)  # type: ignore[arg-type]
+    # Set before any page connects, to viser's default view: a page open when the first
+    # aim sets it would reset its own camera to it (see CameraDirector.__init__).
+    assert server.initial_camera.sent == ["position", "look_at"]
+    assert np.array_equal(server.initial_camera.position, [3.0, 3.0, 3.0])
     early = server.join(1)  # before any scene: keeps viser's default until one is aimed
     assert np.array_equal(early.camera.position, [3.0, 3.0, 3.0])
     pose = director.aim(*scene_points(robot, reach("coman_arm")), force=False)

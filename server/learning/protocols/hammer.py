@@ -42,7 +42,11 @@ torque off A6) it converges in 3 iterations.
 Unforeseen collision: a reach CMP (target 0, +x 14 cm) learned on the bare arm in free space,
 then executed in ``<arm>_obstacle``; the stiff preset without a TP matched to the CMP's
 free-space mean error (whole motion: there is no contact in free space); and the CMP's TP
-with those stiff gains, which separates the gains' share from the TP's.
+with those stiff gains, which separates the gains' share from the TP's. The obstacle is a
+person's lower arm, ISO/TS 15066's 40 N/mm spring (``server.learning.robots.body_region``):
+there the transient is v sqrt(k m_eff), resolved at 1 ms, and the clamped phase is what the
+controller pushes, so the comparison is about the gains. The same box rigid (``rigid`` in the
+JSON) is reported too: its first-step peak is the solver's, inertial, about equal for both.
 """
 
 from __future__ import annotations
@@ -66,11 +70,13 @@ from server.learning.protocols.scored import (
 )
 from server.learning.protocols.setup import ENGINES, learning_params, min_jerk, reach_dmp
 from server.learning.robots import ImpedanceGains, Robot, load_robot
+from server.learning.robots.body_region import LOWER_ARM_N_PER_M
 from server.learning.robots.registry import HANDLE_DIR
-from server.learning.robots.scenes import hammer_scene
+from server.learning.robots.scenes import hammer_scene, obstacle_scene
 from server.learning.sim.plan import ExecutionPlan
 from server.learning.sim.plant import ImpedancePlant
 from server.learning.sim.record import ExecutionRecord
+from server.learning.tp import TorquePrimitive
 from server.learning.validation import FloatArray
 
 LIFT_M = 0.06
@@ -143,10 +149,7 @@ class HammerReport:
     learned_in_air_iterations: int
     #: The stiff preset matched to the in-air CMP's pre-contact error on the table.
     learned_in_air_stiff: Outcome
-    obstacle_cmp: Outcome
-    obstacle_stiff: Outcome
-    obstacle_tp_stiff: Outcome
-    obstacle_stiff_factor: float
+    obstacle: ObstacleRuns
 
     def to_dict(self) -> dict[str, Any]:
         def gains(g: ImpedanceGains) -> dict[str, float]:
@@ -184,24 +187,7 @@ class HammerReport:
                     self.learned_in_air, self.learned_in_air_stiff, self.learned_in_air_iterations
                 ),
             },
-            "obstacle": {
-                "peak_force_cmp_n": self.obstacle_cmp.peak_force_n,
-                "peak_force_stiff_n": self.obstacle_stiff.peak_force_n,
-                "ratio": self.obstacle_cmp.peak_force_n / self.obstacle_stiff.peak_force_n,
-                "peak_force_tp_stiff_n": self.obstacle_tp_stiff.peak_force_n,
-                "free_space_mean_error_cmp_m": self.obstacle_cmp.mean_error_m,
-                "free_space_mean_error_stiff_m": self.obstacle_stiff.mean_error_m,
-                "impulse_cmp_ns": self.obstacle_cmp.impulse_ns,
-                "impulse_stiff_ns": self.obstacle_stiff.impulse_ns,
-                "impulse_tp_stiff_ns": self.obstacle_tp_stiff.impulse_ns,
-                "peak_force_10ms_cmp_n": self.obstacle_cmp.smoothed_peak_n,
-                "peak_force_10ms_stiff_n": self.obstacle_stiff.smoothed_peak_n,
-                "peak_force_10ms_tp_stiff_n": self.obstacle_tp_stiff.smoothed_peak_n,
-                "ratio_10ms": self.obstacle_cmp.smoothed_peak_n
-                / self.obstacle_stiff.smoothed_peak_n,
-                "gains_stiff": gains(self.obstacle_stiff.gains),
-                "stiff_factor": self.obstacle_stiff_factor,
-            },
+            "obstacle": self.obstacle.to_dict(),
         }
 
 
@@ -291,18 +277,66 @@ def run_hammer(
         learned_in_air=Outcome.of(low, air),
         learned_in_air_iterations=air_result.iterations,
         learned_in_air_stiff=Outcome.of(scaled_stiff(scene, air_factor), air_stiff),
-        obstacle_cmp=obstacle[0],
-        obstacle_stiff=obstacle[1],
-        obstacle_tp_stiff=obstacle[2],
-        obstacle_stiff_factor=obstacle[3],
+        obstacle=obstacle,
     )
+
+
+@dataclass(frozen=True)
+class ObstacleRuns:
+    """The reach CMP, the matched stiff controller without a TP, and the CMP's TP with those
+    stiff gains, each run once into the obstacle (a lower arm, ISO/TS 15066's spring) and,
+    for the first two, once into the same box made rigid."""
+
+    cmp: Outcome
+    stiff: Outcome
+    tp_stiff: Outcome
+    stiff_factor: float
+    body_region_n_per_m: float
+    rigid_cmp: Outcome
+    rigid_stiff: Outcome
+
+    def to_dict(self) -> dict[str, Any]:
+        cmp, stiff, tp = self.cmp, self.stiff, self.tp_stiff
+        return {
+            "peak_force_cmp_n": cmp.peak_force_n,
+            "peak_force_stiff_n": stiff.peak_force_n,
+            "ratio": cmp.peak_force_n / stiff.peak_force_n,
+            "peak_force_tp_stiff_n": tp.peak_force_n,
+            "free_space_mean_error_cmp_m": cmp.mean_error_m,
+            "free_space_mean_error_stiff_m": stiff.mean_error_m,
+            "impulse_cmp_ns": cmp.impulse_ns,
+            "impulse_stiff_ns": stiff.impulse_ns,
+            "impulse_tp_stiff_ns": tp.impulse_ns,
+            "peak_force_10ms_cmp_n": cmp.smoothed_peak_n,
+            "peak_force_10ms_stiff_n": stiff.smoothed_peak_n,
+            "peak_force_10ms_tp_stiff_n": tp.smoothed_peak_n,
+            "ratio_10ms": cmp.smoothed_peak_n / stiff.smoothed_peak_n,
+            "gains_stiff": {
+                "kp_n_per_m": stiff.gains.kp_n_per_m,
+                "kd_ns_per_m": stiff.gains.kd_ns_per_m,
+            },
+            "stiff_factor": self.stiff_factor,
+            "body_region_n_per_m": self.body_region_n_per_m,
+            "rigid": {
+                "peak_force_cmp_n": self.rigid_cmp.peak_force_n,
+                "peak_force_stiff_n": self.rigid_stiff.peak_force_n,
+                "ratio": self.rigid_cmp.peak_force_n / self.rigid_stiff.peak_force_n,
+                "peak_force_10ms_cmp_n": self.rigid_cmp.smoothed_peak_n,
+                "peak_force_10ms_stiff_n": self.rigid_stiff.smoothed_peak_n,
+                "ratio_10ms": self.rigid_cmp.smoothed_peak_n / self.rigid_stiff.smoothed_peak_n,
+                "impulse_cmp_ns": self.rigid_cmp.impulse_ns,
+                "impulse_stiff_ns": self.rigid_stiff.impulse_ns,
+            },
+        }
 
 
 def run_obstacle(
     arm: Robot, *, engine: str = "exact", config: LearningConfig | None = None
-) -> tuple[Outcome, Outcome, Outcome, float]:
-    """(CMP, matched stiff without TP, CMP's TP with those stiff gains, the stiff factor)."""
+) -> ObstacleRuns:
+    """Learn the reach on ``arm`` in free space, match stiff to its error, run both into the
+    obstacle of ``<arm>_obstacle`` (and of its rigid twin)."""
     scene = load_robot(f"{arm.name}_obstacle")
+    rigid = obstacle_scene(arm, body_region_n_per_m=None)
     backend = ENGINES[engine]
     learning = learning_params(arm, engine=engine).gains
     low = arm.gains["low"]
@@ -318,22 +352,26 @@ def run_obstacle(
     factor, _ = match_stiff_to_error(arm, plan, free, learning, scored_steps=L)
     stiff_gains = scaled_stiff(arm, factor)
     zero = plan.zero_tp(arm.dof)
-    runs = (
-        (low, result.tp),
-        (stiff_gains, zero),
-        (stiff_gains, result.tp),
-    )
-    out = []
-    for gains, tp in runs:
-        in_scene = execute_once(scene, gains, plan, tp, learning, scored_steps=L, backend=backend)
-        in_free = execute_once(arm, gains, plan, tp, learning, scored_steps=L, backend=backend)
-        out.append(
-            Outcome(
-                gains,
-                in_free.mean_error_m,
-                in_scene.peak_contact_force_n,
-                in_scene.contact_impulse_ns,
-                in_scene,
-            )
+
+    def into(obstacle: Robot, gains: ImpedanceGains, tp: TorquePrimitive) -> Outcome:
+        def run(robot: Robot) -> ScoredRecord:
+            return execute_once(robot, gains, plan, tp, learning, scored_steps=L, backend=backend)
+
+        in_scene, in_free = run(obstacle), run(arm)
+        return Outcome(
+            gains,
+            in_free.mean_error_m,
+            in_scene.peak_contact_force_n,
+            in_scene.contact_impulse_ns,
+            in_scene,
         )
-    return out[0], out[1], out[2], factor
+
+    return ObstacleRuns(
+        cmp=into(scene, low, result.tp),
+        stiff=into(scene, stiff_gains, zero),
+        tp_stiff=into(scene, stiff_gains, result.tp),
+        stiff_factor=factor,
+        body_region_n_per_m=LOWER_ARM_N_PER_M,
+        rigid_cmp=into(rigid, low, result.tp),
+        rigid_stiff=into(rigid, stiff_gains, zero),
+    )

@@ -5,7 +5,11 @@ handle horizontal along ``handle_dir`` at the home posture, head axis vertical, 
 the end effector is the centre of the face (site ``hammer_face``), so p, e and the DMP are
 the face's. A table's top lies ``TABLE_BELOW_FACE_M`` under the face at home.
 ``<arm>_obstacle``: the bare arm (end effector ``ee``, as for the reaches) with a box on the
-path of the first reach target (+x, 14 cm) and a collision sphere at the end effector.
+path of the first reach target (+x, 14 cm) and a collision sphere at the end effector. The box
+is a person's lower arm: every contact with it is ISO/TS 15066's 40 N/mm spring for the arm's
+effective mass where it touches (:mod:`~server.learning.robots.body_region`; the box has
+MuJoCo's contact priority, so its solref holds whichever robot geom hits it). ``rigid`` boxes
+(:func:`obstacle_scene` with ``body_region_n_per_m=None``) use ``SCENE_SOLREF`` as the table.
 
 Collision bits: scene bodies contype 0 / conaffinity 3; the tool and the end-effector
 sphere contype 2 / conaffinity 0, so they hit the scene and never the arm. coman_arm's own
@@ -32,6 +36,12 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
 
+from server.learning.robots.body_region import (
+    LOWER_ARM_N_PER_M,
+    SPRING_SOLIMP,
+    effective_mass_kg,
+    spring_solref,
+)
 from server.learning.robots.hammer import HAMMER_16OZ, Cylinder, Hammer
 from server.learning.robots.robot import Robot
 from server.learning.validation import FloatArray
@@ -39,6 +49,7 @@ from server.learning.validation import FloatArray
 TABLE_BELOW_FACE_M = 0.05
 TABLE_HALF_SIZE_M = (0.15, 0.15, 0.02)
 SCENE_SOLREF = (0.002, 1.0)
+_DEFAULT_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)  # MuJoCo's default
 #: The obstacle: its near face is where the end-effector sphere touches it after this much
 #: of the 14 cm reach along +x (just past the min-jerk peak speed, at 7 cm).
 OBSTACLE_CONTACT_AFTER_M = 0.08
@@ -152,10 +163,19 @@ def add_hammer(
     )
 
 
-def add_obstacle(spec: mujoco.MjSpec, base: Robot, direction: FloatArray) -> None:
-    """A box across the reach from home along ``direction``, and a sphere at the ee site."""
+def add_obstacle(
+    spec: mujoco.MjSpec,
+    base: Robot,
+    direction: FloatArray,
+    contact: tuple[list[float], list[float]] | None = None,
+) -> None:
+    """A box across the reach from home along ``direction``, and a sphere at the ee site.
+
+    ``contact``: the box's (solref, solimp), used for every contact with it (its geom has
+    MuJoCo's contact priority); None: the rigid ``SCENE_SOLREF``."""
     grip, origin, rot, body_name = _home_frame(base, base.ee_site)
     direction = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
+    solref, solimp = contact or (list(SCENE_SOLREF), list(_DEFAULT_SOLIMP))
     site = spec.site(base.ee_site)
     spec.body(body_name).add_geom(
         name="ee_sphere",
@@ -176,7 +196,9 @@ def add_obstacle(spec: mujoco.MjSpec, base: Robot, direction: FloatArray) -> Non
         type=mujoco.mjtGeom.mjGEOM_BOX,
         size=list(OBSTACLE_HALF_SIZE_M),
         rgba=[0.2, 0.5, 0.8, 1.0],
-        solref=list(SCENE_SOLREF),
+        solref=solref,
+        solimp=solimp,
+        priority=1,
         **_SCENE_BITS,
     )
     del origin, rot
@@ -212,20 +234,51 @@ def hammer_scene(base: Robot, handle_dir: ArrayLike, *, table: bool = True) -> R
     )
 
 
-def obstacle_scene(base: Robot, direction: tuple[float, float, float] = (1.0, 0.0, 0.0)) -> Robot:
+def obstacle_scene(
+    base: Robot,
+    direction: tuple[float, float, float] = (1.0, 0.0, 0.0),
+    *,
+    body_region_n_per_m: float | None = LOWER_ARM_N_PER_M,
+) -> Robot:
+    """``<arm>_obstacle``: the box is a person's lower arm, ISO/TS 15066's spring of
+    ``body_region_n_per_m`` (:mod:`~server.learning.robots.body_region`) for this arm where
+    it touches; ``None``: a rigid box (``<arm>_obstacle_rigid``)."""
+    unit = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
+    contact = None
+    if body_region_n_per_m is not None:
+        mass = contact_effective_mass_kg(base, unit)
+        contact = (spring_solref(body_region_n_per_m, mass).tolist(), list(SPRING_SOLIMP))
+
     def spec() -> mujoco.MjSpec:
         s = base.make_spec()
-        add_obstacle(s, base, np.asarray(direction, dtype=float))
+        add_obstacle(s, base, unit, contact)
         return s
 
+    what = (
+        f"a person's lower arm ({body_region_n_per_m / 1e3:g} N/mm, ISO/TS 15066)"
+        if body_region_n_per_m is not None
+        else "a rigid box"
+    )
     return replace(
         base,
         arm=base.arm or base.name,
-        name=f"{base.name}_obstacle",
+        name=f"{base.name}_obstacle" if contact else f"{base.name}_obstacle_rigid",
         spec_factory=spec,
         environment_bodies=("obstacle",),
         description=(
-            f"{base.description}; a box on the reach along +x (the end effector touches it "
+            f"{base.description}; {what} on the reach along +x (the end effector touches it "
             f"after {OBSTACLE_CONTACT_AFTER_M * 100:g} of the 14 cm)"
         ),
     )
+
+
+def contact_effective_mass_kg(base: Robot, direction: FloatArray) -> float:
+    """The arm's effective mass along ``direction`` where its sphere first touches the box:
+    the end effector ``OBSTACLE_CONTACT_AFTER_M`` out from home (position IK)."""
+    from server.learning.kinematics import solve_position_ik  # kinematics imports robots
+
+    touch = base.home_ee_position_m() + OBSTACLE_CONTACT_AFTER_M * base.vector_world_to_base(
+        direction
+    )
+    posture = solve_position_ik(base, touch)
+    return effective_mass_kg(base, posture.qpos, direction)
