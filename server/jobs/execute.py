@@ -95,6 +95,7 @@ def job_learning_params(robot: Robot, params: dict[str, Any]) -> LearningParams:
         beta_t=params.get("beta_t"),
         lam=params.get("lambda"),
         p0=params.get("p0"),
+        learn_in_contact=params.get("learn_in_contact"),
     )
 
 
@@ -117,7 +118,13 @@ def _config(
 
 
 def _engine(robot: Robot, learning: LearningParams, payload_kg: float = 0.0) -> ExactEngine:
-    return make_engine(robot, learning.engine, learning=learning.gains, payload_kg=payload_kg)
+    return make_engine(
+        robot,
+        learning.engine,
+        learning=learning.gains,
+        payload_kg=payload_kg,
+        learn_in_contact=learning.learn_in_contact,
+    )
 
 
 def _recorder(

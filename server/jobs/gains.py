@@ -2,7 +2,8 @@
 
 A record holds the eq. 7 impedance gains the TP was learned under (``kp_n_per_m``, ...),
 the learning settings (``learning_alpha_t``, ``learning_beta_t``, ``learning_lambda``,
-``learning_p0``) and the ``engine``. A TP is a feedforward for one controller: two TPs may be
+``learning_p0``, and ``learning_in_contact`` 0 for a TP learned in free space only) and the
+``engine``. A TP is a feedforward for one controller: two TPs may be
 generalized together only when their impedance gains are equal and both were learned on an
 exact engine (eq. 7 with the projected null space). Records of the former rollout engines
 (``batched``/``online``, which carry no ``engine`` key) are therefore never mixed in.
@@ -21,8 +22,10 @@ from server.learning.robots.robot import ImpedanceGains
 
 IMPEDANCE_KEYS = tuple(f.name for f in fields(ImpedanceGains))
 LEARNING_KEYS = ("learning_alpha_t", "learning_beta_t", "learning_lambda", "learning_p0")
+#: 0 when the TP learned in free space only (``learn_in_contact`` false); absent: the paper's.
+IN_CONTACT_KEY = "learning_in_contact"
 #: Every key a record may hold. ``learning_lead_s`` is the former batched engine's.
-GAIN_KEYS = frozenset((*IMPEDANCE_KEYS, *LEARNING_KEYS, "learning_lead_s"))
+GAIN_KEYS = frozenset((*IMPEDANCE_KEYS, *LEARNING_KEYS, IN_CONTACT_KEY, "learning_lead_s"))
 
 
 def gains_record(gains: ImpedanceGains, params: LearningParams) -> dict[str, Any]:

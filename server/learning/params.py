@@ -28,13 +28,19 @@ PAPER_P0 = 1.0
 
 @dataclass(frozen=True)
 class LearningParams:
-    """``engine`` name, alpha_t [N/m] and beta_t [N s/m] of eq. 13, lambda and P_0 of eq. 11."""
+    """``engine`` name, alpha_t [N/m] and beta_t [N s/m] of eq. 13, lambda and P_0 of eq. 11.
+
+    ``learn_in_contact``: True (the paper) lets eq. 10 learn on every step; False (opt-in, a
+    deviation) stops at an execution's first step that ends touching the scene, so the TP learns
+    only the free-space part (:class:`~server.learning.sim.engine.ExactEngine`).
+    """
 
     engine: str
     alpha_t: float
     beta_t: float
     lam: float = LAMBDA
     p0: float = PAPER_P0
+    learn_in_contact: bool = True
 
     def __post_init__(self) -> None:
         LearningGains(self.alpha_t, self.beta_t)  # validates both
@@ -50,8 +56,12 @@ class LearningParams:
         return LearningGains(self.alpha_t, self.beta_t)
 
     def to_record(self) -> dict[str, Any]:
-        """Flat record: ``learning_alpha_t``, ..., ``learning_lambda``, and ``engine``."""
+        """Flat record: ``learning_alpha_t``, ..., ``learning_lambda``, and ``engine``; with
+        ``learning_in_contact`` 0 when the TP learned in free space only (records hold numbers,
+        and one without the key learned as the paper does)."""
         values = asdict(self)
         engine = values.pop("engine")
         values["lambda"] = values.pop("lam")
+        if not values.pop("learn_in_contact"):
+            values["in_contact"] = 0.0
         return {**{f"learning_{k}": v for k, v in values.items()}, "engine": engine}

@@ -73,10 +73,13 @@ def _hammer_deviations(r: str, d: dict[str, Any]) -> list[str]:
         )
     else:
         text = _force_deviation(r, "Exp. 3 (hammer)", h)
-        air = h.get("learned_in_air", {})
-        if text and "peak_force_cmp_n" in air:  # the ablation with its own matched stiff run
-            ratio = air["peak_force_cmp_n"] / air["peak_force_stiff_n"]
-            text += f" Learned without the table and run on it, the CMP's peak is {ratio:.2f}x."
+        air, free = h["learned_in_air"], h["learned_free_space"]  # each with its stiff match
+        if text:
+            text += (
+                f" Learned without the table and run on it, the CMP's peak is "
+                f"{air['ratio']:.2f}x; learned on it with eq. 10 stopped at first contact "
+                f"(opt-in), {free['ratio']:.2f}x (10 ms peak {free['ratio_10ms']:.2f}x)."
+            )
         found.append(text or "")
     found.append(_force_deviation(r, "unforeseen obstacle", d["obstacle"]) or "")
     return [f for f in found if f]

@@ -50,8 +50,8 @@ def _figure(report: HammerReport, path: Path) -> Path:
     curves = (
         ("stiff, no TP", report.stiff, {"color": "tab:orange", "lw": 1.0}),
         ("CMP", report.cmp, {"color": "k", "lw": 1.2}),
-        ("CMP learned in the air", report.learned_in_air, {"color": "tab:green", "lw": 1.0}),
-        ("its stiff match", report.learned_in_air_stiff, {"color": "tab:red", "lw": 0.8}),
+        ("CMP learned in the air", report.learned_in_air.cmp, {"color": "tab:green", "lw": 1.0}),
+        ("its stiff match", report.learned_in_air.stiff, {"color": "tab:red", "lw": 0.8}),
     )
     for name, outcome, style in curves:
         force = outcome.record.contact_force_n

@@ -104,6 +104,13 @@ def _forces(h: dict[str, Any], cmp: str = "cmp") -> str:
     if f"strike_speed_{cmp}_m_s" in h:
         speeds = h[f"strike_speed_{cmp}_m_s"], h["strike_speed_stiff_m_s"]
         text += f"; strike {speeds[0]:.2f} / {speeds[1]:.2f} m/s"
+    if not h["stiff_matched"]:  # the bisection stopped at its bound: no like-for-like ratio
+        span = "pre_contact" if "pre_contact_mean_error_cmp_m" in h else "free_space"
+        errors = h[f"{span}_mean_error_cmp_m"], h[f"{span}_mean_error_stiff_m"]
+        text += (
+            f" (stiff NOT matched: {_mm(errors[1])} mm at its K_p bound vs the CMP's "
+            f"{_mm(errors[0])} mm, so the ratio compares unequal accuracy)"
+        )
     return text
 
 
@@ -134,9 +141,12 @@ def _hammer_iterations(d: dict[str, Any], _: RobotRun) -> str:
     )
 
 
-def _in_air(d: dict[str, Any], _: RobotRun) -> str:
-    a = d["hammer"]["learned_in_air"]  # with a stiff controller matched to it
-    return f"I = {a['iterations']}; {_forces(a)}"
+def _ablation(key: str) -> Cell:
+    def cell(d: dict[str, Any], _: RobotRun) -> str:
+        a = d["hammer"][key]  # with a stiff controller matched to it
+        return f"I = {a['iterations']}; {_forces(a)}"
+
+    return cell
 
 
 #: (experiment, label, the paper's figure, how to read ours)
@@ -189,7 +199,9 @@ ROWS: tuple[tuple[str, str, str, Cell], ...] = (
      "control with similar tracking is expected (Sec. IV)",
      _hammer_forces),
     ("hammer", "Exp. 3 ablation: strike learned without the table, run on it",
-     "not in the paper", _in_air),
+     "not in the paper", _ablation("learned_in_air")),
+    ("hammer", "Exp. 3 opt-in: learned on the table, eq. 10 stopped at first contact "
+     "(learn_in_contact false)", "not in the paper", _ablation("learned_free_space")),
     ("hammer", "Unforeseen obstacle (reach CMP): peak force CMP / stiff",
      "not measured ('significantly smaller ... with similar tracking performance', Sec. IV)",
      _obstacle),

@@ -58,10 +58,25 @@ def test_learning_settings_are_taken_and_stored(jobs_api: TestClient) -> None:
     assert gains["learning_beta_t"] == pytest.approx(0.5 * 120.0)  # beta_t / alpha_t = 0.5 s
     assert gains["learning_lambda"] == paper.lam == 0.995
     assert gains["kp_n_per_m"] == robot.gains["low"].kp_n_per_m
+    assert "learning_in_contact" not in gains  # learned as the paper does: on every step
+
+
+def test_learning_only_in_free_space_is_recorded(jobs_api: TestClient) -> None:
+    """The opt-in ``learn_in_contact: false`` is kept with the job and the TP it made."""
+    created = jobs_api.post("/api/v1/cmps", json=reach_body((0.0, 0.1, 0.0), "free space"))
+    body = {"type": "learn", "cmp_id": created.json()["id"], "learn_in_contact": False}
+    accepted = jobs_api.post("/api/v1/jobs", json=body)
+    assert accepted.status_code == 202, accepted.text
+    done = wait_for(jobs_api, accepted.json()["id"], finished)
+    assert done["status"] == "succeeded", done["failure_reason"]
+    assert done["params"]["learn_in_contact"] is False
+    cmp = jobs_api.get(f"/api/v1/cmps/{created.json()['id']}").json()
+    assert cmp["gains"]["learning_in_contact"] == 0
 
 
 @pytest.mark.parametrize(
-    ("field", "value"), [("lambda", 1.5), ("p0", 0.0), ("alpha_t", -1.0), ("preset", "fast")]
+    ("field", "value"),
+    [("lambda", 1.5), ("p0", 0.0), ("alpha_t", -1.0), ("preset", "fast"), ("learn_in_contact", 0)],
 )
 def test_bad_learning_settings_are_refused(jobs_api: TestClient, field: str, value) -> None:
     created = jobs_api.post("/api/v1/cmps", json=reach_body((0.1, 0.0, 0.0), "bad"))

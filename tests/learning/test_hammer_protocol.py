@@ -42,6 +42,14 @@ def test_report_has_the_issue_keys(report) -> None:
     for section, keys in KEYS.items():
         assert keys <= set(data[section]), keys - set(data[section])
         assert all(np.isfinite(data[section][k]) for k in keys)
+    hammer = data["hammer"]  # on coman_arm every stiff run meets the CMP's error it was tuned to
+    for matched in (
+        hammer,
+        hammer["learned_in_air"],
+        hammer["learned_free_space"],
+        data["obstacle"],
+    ):
+        assert matched["stiff_matched"] is True
 
 
 def test_the_tp_is_learned_without_a_model_of_the_hammer(report) -> None:
@@ -60,7 +68,8 @@ def test_stiff_is_matched_to_the_cmp_before_contact(report) -> None:
 
 def test_both_controllers_hit_the_table(report) -> None:
     n_pre = report.pre_contact_steps
-    for outcome in (report.cmp, report.stiff, report.learned_in_air, report.learned_in_air_stiff):
+    air = report.learned_in_air
+    for outcome in (report.cmp, report.stiff, air.cmp, air.stiff):
         force = outcome.record.contact_force_n
         assert outcome.peak_force_n > 50.0 and outcome.impulse_ns > 0.3  # N, N s (min 0.6)
         assert not force[: n_pre - 50].any()  # no contact until the last 50 ms before
@@ -83,7 +92,7 @@ def test_at_equal_strike_speed_the_cmp_halves_the_force(report) -> None:
     the 10 ms mean force of the CMP is 0.34 x stiff's (46 vs 136 N): the goal, on the force
     a sensor reports. The raw 1 ms peak is the impact's momentum over the 2 ms contact,
     inertial, and is not halved (0.79: 392 vs 495 N)."""
-    cmp, stiff = report.learned_in_air, report.learned_in_air_stiff
+    cmp, stiff = report.learned_in_air.cmp, report.learned_in_air.stiff
     assert abs(stiff.mean_error_m - cmp.mean_error_m) < 0.01 * cmp.mean_error_m
     v_cmp, v_stiff = strike_speed_m_s(cmp.record), strike_speed_m_s(stiff.record)
     assert abs(v_cmp - v_stiff) < 0.2 * v_stiff  # m/s: equal within 20 % (measured 13 %)
@@ -111,3 +120,17 @@ def test_into_the_rigid_box_the_first_step_is_inertial(report) -> None:
     assert 0.9 < cmp.peak_force_n / stiff.peak_force_n < 1.1  # measured 0.99
     assert cmp.smoothed_peak_n < 0.5 * stiff.smoothed_peak_n  # measured 0.23
     assert cmp.impulse_ns < 0.2 * stiff.impulse_ns  # measured 0.11
+
+
+def test_stopped_at_first_contact_it_strikes_as_demonstrated(report) -> None:
+    """The opt-in (learn_in_contact false), learned on the table: the CMP strikes at the
+    demonstrated speed (0.47 m/s; demonstration 0.48), faster than its matched stiff
+    controller (0.39), and its raw peak ratio is that speed ratio (1.19 vs 1.21): at a rigid
+    table the first step's force is the momentum's. Over 10 ms it is 0.53 x stiff's."""
+    free = report.learned_free_space
+    assert abs(free.stiff.mean_error_m - free.cmp.mean_error_m) < 0.01 * free.cmp.mean_error_m
+    v_cmp, v_stiff = strike_speed_m_s(free.cmp.record), strike_speed_m_s(free.stiff.record)
+    assert abs(v_cmp - 0.48) < 0.05
+    raw = free.cmp.peak_force_n / free.stiff.peak_force_n
+    assert abs(raw - v_cmp / v_stiff) < 0.1 * v_cmp / v_stiff  # measured 1.19 vs 1.21
+    assert 0.4 < free.cmp.smoothed_peak_n / free.stiff.smoothed_peak_n < 0.7  # measured 0.53

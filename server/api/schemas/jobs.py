@@ -32,6 +32,15 @@ Lambda = Annotated[
     float | None, Field(gt=0, le=1, description="forgetting factor lambda of eq. 11")
 ]
 P0 = Annotated[float | None, Field(gt=0, le=1e6, description="initial covariance P_0 (eq. 11)")]
+LearnInContact = Annotated[
+    bool | None,
+    Field(
+        description="true (default): eq. 10 learns on every step, as in the paper. false "
+        "(opt-in, a deviation): in each execution it stops at the first step that ends with "
+        "the robot touching the scene, so the TP learns the free-space part only (for scenes "
+        "with contact: a TP learned on a table otherwise learns to push into it).",
+    ),
+]
 EC = Annotated[
     float | None,
     Field(
@@ -62,6 +71,7 @@ class LearnJobCreate(BaseModel):
     beta_t: BetaT = None
     lambda_: Lambda = Field(default=None, alias="lambda")
     p0: P0 = None
+    learn_in_contact: LearnInContact = None
 
 
 class EvaluateJobCreate(BaseModel):
@@ -121,6 +131,7 @@ class ExpandJobCreate(BaseModel):
     beta_t: BetaT = None
     lambda_: Lambda = Field(default=None, alias="lambda")
     p0: P0 = None
+    learn_in_contact: LearnInContact = None
 
 
 JobCreate = Annotated[

@@ -31,13 +31,19 @@ same pre-contact mean error the CMP then strikes faster than the stiff controlle
 0.36 m/s). Ablation (``learned_in_air``): the same strike learned with the hammer and no
 table, run on the table, against the stiff preset matched to *its* pre-contact error: both
 strike at about the same speed (0.33 vs 0.38 m/s), the equal-speed comparison the matched
-errors are meant to give.
+errors are meant to give. Ablation (``learned_free_space``): learned on the table with the
+opt-in ``learn_in_contact`` False (eq. 10 stops at each execution's first contact): the CMP
+strikes at the demonstrated speed (0.47 m/s), its matched stiff controller at 0.39, and the
+raw peak ratio is that speed ratio (1.19), as a momentum-set first step must be.
 
 iiwa14 diverges at the first impact: its hammer is held 0.25 m out from a 40 N m wrist (A6),
 and eq. 13's signal during the impact (beta_t = 1050 N s/m times the ~0.9 m/s the table takes
 out of the face) is 2.5-7 x the motor limits; the online TP saturates the wrist, the hammer
 pivots about it (13 cm error) and the weights run away. With the handle along +-y (the impact
-torque off A6) it converges in 3 iterations.
+torque off A6) it converges in 3 iterations; so does the hammer as it is with
+``learn_in_contact`` False (3 iterations, 0.84 mm). But no stiff preset matches it (K_p x 100
+leaves 2.9 mm: position-only eq. 7 lets the stiff hammer pivot, and its handle hits the
+table), which ``stiff_matched`` says.
 
 Unforeseen collision: a reach CMP (target 0, +x 14 cm) learned on the bare arm in free space,
 then executed in ``<arm>_obstacle``; the stiff preset without a TP matched to the CMP's
@@ -88,6 +94,15 @@ DEMO_RATE_HZ = 1000.0
 #: e_c over the pre-contact part, as a mean per step (the reach protocols' 1 mm).
 PRE_CONTACT_MEAN_ERROR_M = 1e-3
 OBSTACLE_TARGET_M = np.array([0.14, 0.0, 0.0])
+#: A stiff run counts as matched when its error is within this share of the CMP's; outside
+#: it the bisection stopped at a bound (iiwa14: K_p x 100 still misses, the hammer pivots
+#: about the wrist), and a force ratio compares controllers of different accuracy.
+MATCH_TOLERANCE = 0.05
+
+
+def matched(cmp: Outcome, stiff: Outcome) -> bool:
+    """Whether ``stiff`` was tuned to ``cmp``'s error (the comparison's premise)."""
+    return abs(stiff.mean_error_m - cmp.mean_error_m) <= MATCH_TOLERANCE * cmp.mean_error_m
 
 
 def table_top_z_m(scene: Robot) -> float:
@@ -145,10 +160,11 @@ class HammerReport:
     cmp: Outcome
     stiff: Outcome
     stiff_factor: float
-    learned_in_air: Outcome
-    learned_in_air_iterations: int
-    #: The stiff preset matched to the in-air CMP's pre-contact error on the table.
-    learned_in_air_stiff: Outcome
+    #: Ablations, each run on the table against the stiff preset matched to *its* error:
+    #: the strike learned with the hammer and no table; learned on the table with eq. 10
+    #: stopped at each execution's first contact (``learn_in_contact`` False, the opt-in).
+    learned_in_air: Ablation
+    learned_free_space: Ablation
     obstacle: ObstacleRuns
 
     def to_dict(self) -> dict[str, Any]:
@@ -181,33 +197,44 @@ class HammerReport:
                 "gains_cmp": gains(self.cmp.gains),
                 "gains_stiff": gains(self.stiff.gains),
                 "stiff_factor": self.stiff_factor,
+                "stiff_matched": matched(self.cmp, self.stiff),
                 "table_z_m": self.table_z_m,
                 "pre_contact_s": self.pre_contact_steps * self.plan.dt_s,
-                "learned_in_air": _pair(
-                    self.learned_in_air, self.learned_in_air_stiff, self.learned_in_air_iterations
-                ),
+                "learned_in_air": self.learned_in_air.to_dict(),
+                "learned_free_space": self.learned_free_space.to_dict(),
             },
             "obstacle": self.obstacle.to_dict(),
         }
 
 
-def _pair(cmp: Outcome, stiff: Outcome, iterations: int) -> dict[str, Any]:
-    return {
-        "iterations": iterations,
-        "pre_contact_mean_error_cmp_m": cmp.mean_error_m,
-        "pre_contact_mean_error_stiff_m": stiff.mean_error_m,
-        "peak_force_cmp_n": cmp.peak_force_n,
-        "peak_force_stiff_n": stiff.peak_force_n,
-        "ratio": cmp.peak_force_n / stiff.peak_force_n,
-        "impulse_cmp_ns": cmp.impulse_ns,
-        "impulse_stiff_ns": stiff.impulse_ns,
-        "peak_force_10ms_cmp_n": cmp.smoothed_peak_n,
-        "peak_force_10ms_stiff_n": stiff.smoothed_peak_n,
-        "ratio_10ms": cmp.smoothed_peak_n / stiff.smoothed_peak_n,
-        "strike_speed_cmp_m_s": strike_speed_m_s(cmp.record),
-        "strike_speed_stiff_m_s": strike_speed_m_s(stiff.record),
-        "kp_stiff_n_per_m": stiff.gains.kp_n_per_m,
-    }
+@dataclass(frozen=True)
+class Ablation:
+    """A strike CMP learned another way, run on the table, and the stiff preset matched to
+    its pre-contact error there."""
+
+    cmp: Outcome
+    stiff: Outcome
+    iterations: int
+
+    def to_dict(self) -> dict[str, Any]:
+        cmp, stiff = self.cmp, self.stiff
+        return {
+            "iterations": self.iterations,
+            "pre_contact_mean_error_cmp_m": cmp.mean_error_m,
+            "pre_contact_mean_error_stiff_m": stiff.mean_error_m,
+            "peak_force_cmp_n": cmp.peak_force_n,
+            "peak_force_stiff_n": stiff.peak_force_n,
+            "ratio": cmp.peak_force_n / stiff.peak_force_n,
+            "impulse_cmp_ns": cmp.impulse_ns,
+            "impulse_stiff_ns": stiff.impulse_ns,
+            "peak_force_10ms_cmp_n": cmp.smoothed_peak_n,
+            "peak_force_10ms_stiff_n": stiff.smoothed_peak_n,
+            "ratio_10ms": cmp.smoothed_peak_n / stiff.smoothed_peak_n,
+            "strike_speed_cmp_m_s": strike_speed_m_s(cmp.record),
+            "strike_speed_stiff_m_s": strike_speed_m_s(stiff.record),
+            "kp_stiff_n_per_m": stiff.gains.kp_n_per_m,
+            "stiff_matched": matched(cmp, stiff),
+        }
 
 
 def _window_config(config: LearningConfig, n_pre: int, n_steps: int) -> LearningConfig:
@@ -250,18 +277,28 @@ def run_hammer(
         scene, plan, cmp.mean_error_m, learning, scored_steps=n_pre
     )
     stiff = Outcome.of(scaled_stiff(scene, factor), stiff_record)
-    # Ablation: the same strike learned with the hammer in free space, then run on the table.
-    in_air = hammer_scene(arm, HANDLE_DIR, table=False)
-    with ScoredEngine(
-        ImpedancePlant(in_air, low), learning, scored_steps=n_pre, backend=backend
-    ) as sim:
-        (air_result,) = learn(sim, [plan], config=window)
-    air = execute_once(
-        scene, low, plan, air_result.tp, learning, scored_steps=n_pre, backend=backend
-    )
-    air_factor, air_stiff = match_stiff_to_error(
-        scene, plan, air.mean_error_m, learning, scored_steps=n_pre
-    )
+
+    def ablation(learn_on: Robot, *, learn_in_contact: bool = True) -> Ablation:
+        with ScoredEngine(
+            ImpedancePlant(learn_on, low),
+            learning,
+            scored_steps=n_pre,
+            backend=backend,
+            learn_in_contact=learn_in_contact,
+        ) as sim:
+            (learned,) = learn(sim, [plan], config=window)
+        run = execute_once(
+            scene, low, plan, learned.tp, learning, scored_steps=n_pre, backend=backend
+        )
+        f, stiff_run = match_stiff_to_error(
+            scene, plan, run.mean_error_m, learning, scored_steps=n_pre
+        )
+        return Ablation(
+            Outcome.of(low, run), Outcome.of(scaled_stiff(scene, f), stiff_run), learned.iterations
+        )
+
+    in_air = ablation(hammer_scene(arm, HANDLE_DIR, table=False))
+    free_space = ablation(scene, learn_in_contact=False)
     obstacle = run_obstacle(arm, engine=engine, config=config)
     return HammerReport(
         robot=arm.name,
@@ -274,9 +311,8 @@ def run_hammer(
         cmp=cmp,
         stiff=stiff,
         stiff_factor=factor,
-        learned_in_air=Outcome.of(low, air),
-        learned_in_air_iterations=air_result.iterations,
-        learned_in_air_stiff=Outcome.of(scaled_stiff(scene, air_factor), air_stiff),
+        learned_in_air=in_air,
+        learned_free_space=free_space,
         obstacle=obstacle,
     )
 
@@ -316,6 +352,7 @@ class ObstacleRuns:
                 "kd_ns_per_m": stiff.gains.kd_ns_per_m,
             },
             "stiff_factor": self.stiff_factor,
+            "stiff_matched": matched(cmp, stiff),
             "body_region_n_per_m": self.body_region_n_per_m,
             "rigid": {
                 "peak_force_cmp_n": self.rigid_cmp.peak_force_n,

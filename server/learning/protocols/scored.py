@@ -71,8 +71,11 @@ class ScoredEngine(ExactEngine):
         scored_steps: int,
         nthread: int = 1,
         backend: str = "batch",
+        learn_in_contact: bool = True,
     ) -> None:
-        super().__init__(plant, learning, nthread=nthread, backend=backend)
+        super().__init__(
+            plant, learning, nthread=nthread, backend=backend, learn_in_contact=learn_in_contact
+        )
         if scored_steps < 1:
             raise InvalidInputError("scored_steps", f"must be >= 1, got {scored_steps}")
         self.scored_steps = int(scored_steps)

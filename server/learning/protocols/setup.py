@@ -51,6 +51,7 @@ def learning_params(
     beta_t: float | None = None,
     lam: float | None = None,
     p0: float | None = None,
+    learn_in_contact: bool | None = None,
 ) -> LearningParams:
     """The robot's learning settings from ``preset``, with any value given overriding it.
 
@@ -71,6 +72,7 @@ def learning_params(
         beta_t=PAPER_BETA_OVER_ALPHA_S * alpha if beta_t is None else beta_t,
         lam=LAMBDA_BY_PRESET[preset] if lam is None else lam,
         p0=PAPER_P0 if p0 is None else p0,
+        learn_in_contact=True if learn_in_contact is None else learn_in_contact,
     )
 
 
@@ -119,11 +121,17 @@ def make_engine(
     learning: LearningGains | None = None,
     payload_kg: float = 0.0,
     nthread: int = 1,
+    learn_in_contact: bool = True,
 ) -> ExactEngine:
-    """The engine ``engine`` on the robot with ``gains`` (default: its low preset)."""
+    """The engine ``engine`` on the robot with ``gains`` (default: its low preset);
+    ``learn_in_contact`` False: the opt-in of :class:`ExactEngine`."""
     if engine not in ENGINES:
         raise InvalidInputError("engine", f"must be one of {tuple(ENGINES)}, got {engine!r}")
     plant = ImpedancePlant(robot, gains or robot.gains["low"], payload_kg)
     return ExactEngine(
-        plant, learning or learning_gains(robot), nthread=nthread, backend=ENGINES[engine]
+        plant,
+        learning or learning_gains(robot),
+        nthread=nthread,
+        backend=ENGINES[engine],
+        learn_in_contact=learn_in_contact,
     )

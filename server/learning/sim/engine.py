@@ -36,6 +36,15 @@ class ExactEngine:
 
     ``plant``: the robot model and its eq. 7 law; ``learning``: alpha_t, beta_t of eq. 13.
     Plans of different lengths L are run as separate batches.
+
+    ``learn_in_contact`` False (opt-in, a deviation from the paper): eq. 10 stops at the
+    first step of an execution that ends with the robot touching the scene, for the rest of
+    that execution. Why: from the contact on the scene, not the TP, moves the arm, and eq. 13
+    there teaches the TP to push into it (a hammer learned on its table strikes at 0.88 m/s
+    where the demonstration struck at 0.48; stopped at the first contact, 0.47). Only
+    skipping the steps in contact is not enough: a struck face bounces, and the steps off the
+    table in between teach the same push (0.63 m/s). Without contact it is the paper's
+    method, step for step.
     """
 
     def __init__(
@@ -45,6 +54,7 @@ class ExactEngine:
         *,
         nthread: int = 1,
         backend: str = "batch",
+        learn_in_contact: bool = True,
     ) -> None:
         if backend not in BACKENDS:
             raise InvalidInputError("backend", f"must be one of {BACKENDS}, got {backend!r}")
@@ -64,6 +74,7 @@ class ExactEngine:
         self.learning = learning
         self.nthread = max(1, int(nthread))
         self.backend = backend
+        self.learn_in_contact = bool(learn_in_contact)
         self._steppers: dict[int, Stepper] = {}
 
     def close(self) -> None:
@@ -160,6 +171,7 @@ class ExactEngine:
         stepper = self._stepper(B)
         stepper.reset()
         p_dot_prev = np.zeros((B, 3))
+        free = np.ones(B, dtype=bool)  # no contact yet in this execution (learn_in_contact)
         with np.errstate(all="ignore"):  # a diverging simulation is reported, not raised
             for k in range(L):
                 q, q_dot, p, J = stepper.observe()
@@ -178,6 +190,9 @@ class ExactEngine:
                 stepper.apply(tau)
                 if touches:
                     force_rec[k] = stepper.contact_force_n()
+                    if eps is not None and not self.learn_in_contact:  # the opt-in
+                        free &= force_rec[k] == 0.0
+                        eps = eps * free[:, None]
                 if eps is not None:  # eq. 10: w(k+1) = w(k) + psi P(k+1) eps(k)
                     W += eps[:, :, None] * step_gain[k]
         tau_rec = law.saturate(tau_rec)
