@@ -48,6 +48,13 @@ ECOpt = Annotated[
 WatchOpt = Annotated[
     bool, typer.Option("--watch", help="Follow the job live until it ends (see `jobs watch`).")
 ]
+FreeSpaceOpt = Annotated[
+    bool,
+    typer.Option(
+        help="Learn each execution only until its first contact with the scene (the opt-in "
+        "learn_in_contact false; default: the paper's, learning on every step)."
+    ),
+]
 
 
 def fail(message: str) -> NoReturn:
@@ -170,6 +177,7 @@ def expand(
             "expansion; above 1 a round's queries do not see each other's CMPs)."
         ),
     ] = None,
+    free_space_only: FreeSpaceOpt = False,
     watch: WatchOpt = False,
     url: UrlOpt = None,
     api_key: ApiKeyOpt = None,
@@ -180,6 +188,7 @@ def expand(
     body["queries"] = read_queries(query, queries_file)
     options = {"e_c": e_c, "max_iterations": max_iterations, "engine": engine}
     options["batch_size"] = batch_size
+    options["learn_in_contact"] = False if free_space_only else None
     submit(body, options, watch=watch, url=url, api_key=api_key, as_json=as_json)
 
 

@@ -8,10 +8,19 @@ from typing import Annotated
 
 import typer
 
-from server.cli_remote import ApiKeyOpt, ECOpt, JsonOpt, UrlOpt, WatchOpt, fail, submit
+from server.cli_remote import (
+    ApiKeyOpt,
+    ECOpt,
+    FreeSpaceOpt,
+    JsonOpt,
+    UrlOpt,
+    WatchOpt,
+    fail,
+    submit,
+)
 
 _LOCAL_ONLY = ("robot", "offset", "duration", "mean_error_mm")
-_REMOTE_ONLY = ("init", "e_c", "watch", "as_json")
+_REMOTE_ONLY = ("init", "e_c", "free_space_only", "watch", "as_json")
 
 
 def learn(
@@ -22,6 +31,7 @@ def learn(
         str | None, typer.Option(help="--cmp: TP to start from: zero, generalized or current.")
     ] = None,
     e_c: ECOpt = None,
+    free_space_only: FreeSpaceOpt = False,
     watch: WatchOpt = False,
     robot: Annotated[str | None, typer.Option(help="Local: robot (default coman_arm).")] = None,
     offset: Annotated[
@@ -60,6 +70,7 @@ def learn(
     if stray:
         fail(f"{_flags(stray)} are for a local learn; a job learns the stored CMP's movement")
     options = {"init": init, "e_c": e_c, "max_iterations": max_iterations, "engine": engine}
+    options["learn_in_contact"] = False if free_space_only else None
     body = {"type": "learn", "cmp_id": cmp}
     submit(body, options, watch=watch, url=url, api_key=api_key, as_json=as_json)
     return None

@@ -101,11 +101,12 @@ def test_expand_prints_its_job_and_watches_it(
     queries.write_text("[[0.1, 0], [0, 0.1]]")
     batched = remote.run(
         "expand", "--robot", "coman_arm", "--queries-file", str(queries), "--batch-size", "2",
-        "--json",
+        "--free-space-only", "--json",
     )  # fmt: skip
     batched_id = json.loads(batched.stdout)["id"]
     finished = json.loads(remote.run("jobs", "watch", str(batched_id), "--json").stdout)
     assert finished["params"]["batch_size"] == 2
+    assert finished["params"]["learn_in_contact"] is False  # the opt-in, as the job's setting
     assert [r["outcome"] != "failed" for r in finished["query_results"]] == [True, True]
     none = remote.run("expand", "--robot", "coman_arm")
     assert failed_cleanly(none) and "--query" in none.output
