@@ -104,8 +104,13 @@ def _start_job(base: str) -> int:
     with httpx.Client(base_url=base, timeout=30.0) as client:
         created = client.post("/cmps", json=body)
         created.raise_for_status()
-        body = {"type": "learn", "cmp_id": created.json()["id"], "e_c": 1e-9, "max_iterations": 100}
-        job = client.post("/jobs", json=body)
+        learn = {
+            "type": "learn",
+            "cmp_id": created.json()["id"],
+            "e_c": 1e-9,
+            "max_iterations": 100,
+        }
+        job = client.post("/jobs", json=learn)
         job.raise_for_status()
         return int(job.json()["id"])
 

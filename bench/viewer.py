@@ -1,58 +1,59 @@
-"""Cost of streaming to the live view: learning time with and without a LiveView fed in-process.
+"""Cost of streaming to the live view: learning time with and without the view running.
 
-Both arms learn the 8 coman_arm reaches (exact engine) REPEATS times per round; the "with"
-arm also builds an IterationFrame per iteration, feeds an InMemoryProvider that a started
-LiveView polls, while the view replays poses and one raw websocket client (no browser)
-receives and discards every message viser sends. Rounds alternate so drift hits both arms.
+Primary, the product path (``bench.viewer_process``): in `cmpdb serve` the view has its own
+process (``server.jobs.viewer_process``) reading the jobs tables, and `cmpdb viewer` is a
+process of its own too; the view never shares a process with learning. So the figure is
+the wall time of real learn jobs (``run_job``: the 8 coman_arm reaches, one job each on
+the defaults, every execution committed to a temporary SQLite database) in the job
+worker's process, with a fresh view process polling that database and one raw websocket
+client (no browser) receiving and discarding every message viser sends, against the same
+jobs with no view process at all. Rounds alternate the two arms (ABAB) so drift hits both.
 
-Keys: ``viewer_slowdown`` = median t_with / median t_without - 1; ``viewer_pose_hz`` pose
-updates per second sent while learning, from the view's first drawn movement on (it runs at
-``LiveView.pose_hz`` = 40 when nothing holds it back); ``viewer_learn_s`` and
-``viewer_learn_with_s``, the two medians [s].
+- ``viewer_slowdown`` = median t_with / median t_without - 1 over ``ROUNDS`` rounds (goal of
+  issue 6: <= 0.10); ``viewer_learn_s`` and ``viewer_learn_with_s``, the two medians [s];
+  ``viewer_slowdown_iqr``, the interquartile range of the rounds' own t_with / t_without
+  (a CPU-bound loop on this 2-core VM runs at 0.9-1.5 times its median speed in episodes
+  of seconds with nothing else running: read the median with it).
+- ``viewer_pose_hz``: pose updates per second the view process sent while the jobs ran
+  (``LiveView.pose_updates``, read on its pipe; it runs at ``LiveView.pose_hz`` = 40 when
+  nothing holds it back; goal >= 30).
+- ``viewer_process_cores``: the view process's CPU seconds per second of learning (median);
+  ``viewer_other_cores``: the same for everything else on the host (a busy shared host);
+  ``viewer_learner_offcpu_delta``: the share of the jobs' wall time they spent off a core
+  with the view, minus that without (what the view's process takes of the job's core).
+
+Kept for comparison, the in-process figure: a LiveView fed through an InMemoryProvider in
+the learner's own process (exact engine, 8 reaches ``INPROCESS_REPEATS`` times per arm,
+``INPROCESS_ROUNDS`` rounds, no database), which no product configuration runs. The exact
+engine's Python loop per control step holds the GIL, so every wake-up of the view's threads
+costs the learner a GIL hand-off. ``viewer_inprocess_slowdown``,
+``viewer_inprocess_pose_hz`` (counted from the view's first drawn movement on),
+``viewer_inprocess_learn_s`` and ``viewer_inprocess_learn_with_s``, as above.
 """
 
 from __future__ import annotations
 
-import socket
 import statistics
 import threading
 import time
 
-import viser
-from websockets.exceptions import ConnectionClosed
-from websockets.sync.client import connect
-from websockets.typing import Subprotocol
-
+from bench import viewer_process
+from bench.service import free_port
+from bench.viewer_process import drain
 from server.learning.learner import LearningConfig, learn
 from server.learning.protocols.setup import make_engine, plans_for, reach_dmp, reach_offsets_m
 from server.learning.robots import load_robot
 from web_viewer import InMemoryProvider, IterationFrame, JobSummary, LiveView
 
-ROUNDS = 5
-REPEATS = 4
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-def _drain(url: str, stop: threading.Event) -> None:
-    """A websocket client that speaks viser's subprotocol and throws every message away."""
-    with connect(
-        url, subprotocols=[Subprotocol(f"viser-v{viser.__version__}")], max_size=None
-    ) as ws:
-        while not stop.is_set():
-            try:
-                ws.recv(timeout=0.2)
-            except TimeoutError:
-                continue
-            except ConnectionClosed:
-                return
+INPROCESS_ROUNDS = 3
+INPROCESS_REPEATS = 4
 
 
 def run() -> dict[str, float]:
+    return viewer_process.run() | _inprocess()
+
+
+def _inprocess() -> dict[str, float]:
     robot = load_robot("coman_arm")
     engine = make_engine(robot)
     plans = plans_for(robot, [reach_dmp(robot, offset) for offset in reach_offsets_m()])
@@ -77,12 +78,12 @@ def run() -> dict[str, float]:
     learn_once(True)  # one job in the provider, so each round's view has something to play
     without, with_view = [], []
     pose_updates, pose_time_s = 0, 0.0
-    for _ in range(ROUNDS):
-        without.append(sum(learn_once(False) for _ in range(REPEATS)))  # no viewer at all
-        view = LiveView(provider, port=_free_port()).start()
+    for _ in range(INPROCESS_ROUNDS):
+        without.append(sum(learn_once(False) for _ in range(INPROCESS_REPEATS)))
+        view = LiveView(provider, port=free_port()).start()
         stop = threading.Event()
         url = f"ws://127.0.0.1:{view.get_port()}"
-        client = threading.Thread(target=_drain, args=(url, stop), daemon=True)
+        client = threading.Thread(target=drain, args=(url, stop), daemon=True)
         client.start()
         try:
             # The window opens once the view plays a movement: its first poll and redraw
@@ -92,7 +93,7 @@ def run() -> dict[str, float]:
             while view.playback is None and time.monotonic() - opened < 10.0:
                 time.sleep(0.005)
             n0, t0 = view.pose_updates, time.perf_counter()
-            with_view.append(sum(learn_once(True) for _ in range(REPEATS)))
+            with_view.append(sum(learn_once(True) for _ in range(INPROCESS_REPEATS)))
             pose_updates += view.pose_updates - n0
             pose_time_s += time.perf_counter() - t0
         finally:
@@ -101,8 +102,8 @@ def run() -> dict[str, float]:
             view.stop()
     t_without, t_with = statistics.median(without), statistics.median(with_view)
     return {
-        "viewer_slowdown": t_with / t_without - 1.0,
-        "viewer_pose_hz": pose_updates / pose_time_s,
-        "viewer_learn_s": t_without,
-        "viewer_learn_with_s": t_with,
+        "viewer_inprocess_slowdown": t_with / t_without - 1.0,
+        "viewer_inprocess_pose_hz": pose_updates / pose_time_s,
+        "viewer_inprocess_learn_s": t_without,
+        "viewer_inprocess_learn_with_s": t_with,
     }
