@@ -22,12 +22,13 @@ from db.repository.robots import get_robot
 from server.learning.cmp import Cmp
 from server.learning.dmp import Dmp
 from server.learning.errors import InvalidInputError
+from server.learning.gpr.space import QUERY_SPACE_NAME_PATTERN
 from server.learning.tp import TorquePrimitive
 from server.learning.validation import finite
 
 #: A CMP's DMP moves the end effector in Cartesian space: x, y, z [m].
 CARTESIAN_DIM = 3
-QUERY_SPACE_PATTERN = re.compile(r"^[a-z][a-z0-9_]{0,63}$")
+QUERY_SPACE_PATTERN = re.compile(QUERY_SPACE_NAME_PATTERN)
 NAME_MAX_CHARS = 200
 #: Largest accepted metadata object, serialized [bytes].
 METADATA_MAX_BYTES = 64 * 1024

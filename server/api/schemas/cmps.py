@@ -10,11 +10,12 @@ from pydantic.json_schema import JsonDict
 
 from db.vocabulary import CmpStatusName, ProvenanceName
 from server.api.schemas.common import MAX_ROW_ID, STRICT_INPUT, Int, Matrix, Metadata, Vector
+from server.learning.gpr.space import QUERY_SPACE_NAME_PATTERN
 
 QuerySpace = Annotated[
     str,
     Field(
-        pattern=r"^[a-z][a-z0-9_]{0,63}$",
+        pattern=QUERY_SPACE_NAME_PATTERN,
         description="Meaning of the query (e.g. goal_offset); CMPs of one robot and space "
         "share the query dimension.",
     ),

@@ -22,7 +22,9 @@ from server.learning.validation import FloatArray, bounded_array
 
 #: Metadata key under which a CMP names its query space.
 QUERY_SPACE_KEY = "query_space"
-_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
+#: A query space's name, everywhere it is taken (API, database, library): 1-64 characters.
+QUERY_SPACE_NAME_PATTERN = r"^[a-z][a-z0-9_]{0,63}$"
+_NAME = re.compile(QUERY_SPACE_NAME_PATTERN)
 
 
 @dataclass(frozen=True)
