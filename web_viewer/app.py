@@ -6,8 +6,9 @@ decimated qpos at real time, looping. Neither runs learning code: this is an ada
 
 Which job it shows: until a user picks one (or stops following live), the newest running
 job, else the one shown, else the newest; ticking "Follow live" again lets it follow again.
-The camera is aimed at the robot, its scene and the desired path whenever the job shown
-changes (:class:`~web_viewer.camera.CameraDirector`: a camera its user moved stays put).
+The camera is aimed at the robot, its scene and the desired paths of all the job's movements
+seen whenever the job shown changes, and again when a later movement's path leaves the box
+aimed at (:class:`~web_viewer.camera.CameraDirector`: a camera its user moved stays put).
 """
 
 from __future__ import annotations
@@ -86,6 +87,8 @@ class LiveView:
         self.paths: PathLayer | None = None
         self._paths_robot: str | None = None
         self._aimed: tuple[str, str] | None = None  # (job id, robot) the camera is aimed at
+        self._aimed_plans: set[int] = set()  # the movements of that job seen when aiming
+        self._aim_direction = np.zeros(3)  # the view direction that job was first aimed from
         self.playback: Playback | None = None
         self.pose_updates = 0
         self.redraws = 0
@@ -238,15 +241,7 @@ class LiveView:
             self._plan, self._iteration = plan, frame.iteration
         self.controls.show_selection(plans, plan, iterations)
         self.controls.show_iteration(frame.iteration)
-        if self._aimed is None or self._aimed[0] != summary.id:  # a new job: aim once
-            robot = self._load(summary.robot)
-            if summary.robot not in self._robot_points:  # geom boxes: once per robot
-                self._robot_points[summary.robot] = robot_points_world(robot)
-            changed = self._aimed is None or self._aimed[1] != summary.robot
-            scene = scene_points(robot, frame.desired_m, self._robot_points[summary.robot])
-            pose = self.camera.aim(*scene, force=changed)
-            self.paths.size_dots(pose.metres_per_px())
-            self._aimed = (summary.id, summary.robot)
+        self._aim(summary, cache, plan)
         paths = paths_to_draw(frames, frame, finished=summary.finished)
         self.paths.draw(frame.desired_m, paths, frame.impact_points_m)
         self.error_plot.update(frames)
@@ -259,6 +254,37 @@ class LiveView:
             times = frame.times_s - frame.times_s[0]
             self.playback = Playback(robot_view, times, frame.qpos, time.monotonic())
         self.redraws += 1
+
+    def _aim(self, summary: JobSummary, cache: JobFrames, plan: int) -> None:
+        """Aim the camera at the robot and every movement's desired path seen of a job new to
+        the view (the view direction from the shown movement's path); for a movement that
+        appears later, whose path leaves the box aimed at, again from that direction (a
+        camera its user moved stays put, :class:`~web_viewer.camera.CameraDirector`)."""
+        assert self.paths is not None
+        # each movement's desired path, the shown one first (it sets the view direction)
+        order = sorted(cache.by_plan, key=lambda p: (p != plan, p))
+        desired = {p: cache.plan(p)[-1].desired_m for p in order}
+        robot = self._load(summary.robot)
+        new_job = self._aimed is None or self._aimed[0] != summary.id
+        if not new_job:
+            added = [p for p in desired if p not in self._aimed_plans]
+            if not added:
+                return
+            self._aimed_plans |= set(added)
+            if self.camera.covers(np.concatenate([robot.base_to_world(desired[p]) for p in added])):
+                return
+        if summary.robot not in self._robot_points:  # geom boxes: once per robot
+            self._robot_points[summary.robot] = robot_points_world(robot)
+        points, direction = scene_points(
+            robot, list(desired.values()), self._robot_points[summary.robot]
+        )
+        if new_job:
+            self._aim_direction = direction
+            self._aimed_plans = set(desired)
+        changed = self._aimed is None or self._aimed[1] != summary.robot
+        pose = self.camera.aim(points, self._aim_direction, force=new_job and changed)
+        self.paths.size_dots(pose.metres_per_px())
+        self._aimed = (summary.id, summary.robot)
 
     # -- animator -------------------------------------------------------------------------
     def _animate_loop(self) -> None:

@@ -1,4 +1,4 @@
-"""Where the live view's camera starts: the robot, its scene and the desired path in frame.
+"""Where the live view's camera starts: the robot, its scene and the desired paths in frame.
 
 :func:`frame_view` is numpy only: a pinhole camera (vertical field of view ``fov_rad``)
 looking at the points from the side of the path away from the robot's base, above it, at
@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import itertools
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -140,7 +141,7 @@ def frame_view(
 
 
 class CameraDirector:
-    """Aims each client's camera at a scene (robot points plus path, world frame): new
+    """Aims each client's camera at a scene (robot points plus paths, world frame): new
     clients at once for their own canvas size, connected ones when the scene changes,
     unless their user moved the camera since it was last put (``force``: aim them too)."""
 
@@ -172,6 +173,16 @@ class CameraDirector:
                     self._put_on(client)
         return pose
 
+    def covers(self, points_world: FloatArray) -> bool:
+        """Whether every point of ``points_world`` Shape (k, 3) [m] lies in the box (axis
+        aligned, world frame) of the points last aimed at; False before any aim."""
+        with self._lock:
+            if self._scene is None:
+                return False
+            aimed = self._scene[0]
+            low, high = aimed.min(axis=0), aimed.max(axis=0)
+            return bool(np.all(points_world >= low) and np.all(points_world <= high))
+
     def _on_connect(self, client: viser.ClientHandle) -> None:
         with self._lock:
             if self._scene is not None:
@@ -199,13 +210,17 @@ class CameraDirector:
 
 
 def scene_points(
-    robot: Robot, desired_m: FloatArray, robot_points: FloatArray | None = None
+    robot: Robot,
+    desired_m: FloatArray | Sequence[FloatArray],
+    robot_points: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
-    """(robot, scene and desired path Shape (k, 3) [m] base frame: points Shape (p, 3),
-    world frame; the view direction Shape (3,)). ``robot_points``: the robot's
+    """(robot, scene and desired paths: points Shape (p, 3), world frame; the view direction
+    Shape (3,), from the first path). ``desired_m``: one path Shape (k, 3) [m] base frame, or
+    several (a job's movements, each Shape (k_i, 3)). ``robot_points``: the robot's
     :func:`robot_points_world`, when the caller keeps it (it never changes)."""
-    path_world = robot.base_to_world(desired_m)
+    paths = [desired_m] if isinstance(desired_m, np.ndarray) else list(desired_m)
+    paths_world = [robot.base_to_world(path) for path in paths]
     if robot_points is None:
         robot_points = robot_points_world(robot)
-    points = np.concatenate([robot_points, path_world])
-    return points, view_direction(path_world, robot.base_pose[0])
+    points = np.concatenate([robot_points, *paths_world])
+    return points, view_direction(paths_world[0], robot.base_pose[0])

@@ -18,6 +18,7 @@ from web_viewer.camera import (
     frame_view,
     robot_points_world,
     scene_points,
+    view_direction,
 )
 
 
@@ -151,3 +152,143 @@ def test_director_aims_new_clients_and_leaves_a_moved_camera_alone():
     director.aim(*scene_points(robot, reach("coman_arm")), force=True)  # another robot
     assert np.allclose(late.camera.look_at, pose.look_at)
     assert pose.metres_per_px() > 0.0
+
+
+def far_reach(robot_name: str = "coman_arm", n: int = 30) -> np.ndarray:
+    """A second movement's desired path, 20-34 cm from :func:`reach`'s start: out of the
+    frame of a camera aimed at the robot and :func:`reach` alone."""
+    start = load_robot(robot_name).home_ee_position_m() + np.array([0.2, -0.1, 0.1])
+    return start + np.linspace(0.0, 1.0, n)[:, None] * np.array([0.14, 0.0, 0.0])
+
+
+def spread_in_visible_image(px: np.ndarray, image_px) -> np.ndarray:
+    """``px`` Shape (k, 2) relative to the centre of the image left of the GUI panel, in
+    units of FILL of its half width / half height: inside FILL where |value| <= 1."""
+    w, h = image_px
+    half = np.array([(w - PANEL_PX) / 2.0, h / 2.0])
+    return (px - half) / (half * FILL)
+
+
+@pytest.mark.parametrize("image_px", [DEFAULT_IMAGE_PX, (1920.0, 1080.0), (800.0, 900.0)])
+def test_an_expand_jobs_camera_frames_every_movements_path(image_px):
+    from tests.e2e.viewer_pixels import FILL_SHARE
+
+    robot = load_robot("coman_arm")
+    near, far = reach("coman_arm"), far_reach()
+    server = FakeServer()
+    director = CameraDirector(server)  # type: ignore[arg-type]
+    page = server.join(1)
+    page.camera.image_width, page.camera.image_height = image_px
+    # aimed at the first movement alone (as before), the second one's path is cut off
+    director.aim(*scene_points(robot, near), force=False)
+    first_only = CameraPose(page.camera.position.copy(), page.camera.look_at.copy())
+    far_px = project(first_only, robot.base_to_world(far), image_px)
+    assert np.abs(spread_in_visible_image(far_px, image_px)).max() > 1.5
+    # aimed at both: the robot and every point of both paths inside FILL of the visible image
+    points, _ = scene_points(robot, [near, far])
+    director.aim(*scene_points(robot, [near, far]), force=False)
+    pose = CameraPose(page.camera.position.copy(), page.camera.look_at.copy())
+    spread = spread_in_visible_image(project(pose, points, image_px), image_px)
+    assert np.abs(spread).max() <= 1.0 + 1e-6, spread
+    for path in (near, far):
+        path_spread = spread_in_visible_image(
+            project(pose, robot.base_to_world(path), image_px), image_px
+        )
+        assert np.abs(path_spread).max() <= 1.0 + 1e-6
+    # tight, and the content's share of the visible width and height in the browser tests'
+    # bounds (their FILL_SHARE): neither a speck nor cut off
+    assert max(min(spread[:, k].max(), -spread[:, k].min()) for k in (0, 1)) > 0.99
+    px = project(pose, points, image_px)
+    w, h = image_px
+    shares = np.ptp(px, axis=0) / [w - PANEL_PX, h]
+    assert np.all((FILL_SHARE[0] <= shares) & (shares <= FILL_SHARE[1])), shares
+    # the direction is the first movement's: the camera sits on the same side
+    first_side = first_only.position - first_only.look_at
+    side = pose.position - pose.look_at
+    assert np.allclose(first_side / np.linalg.norm(first_side), side / np.linalg.norm(side))
+
+
+def test_a_learn_jobs_framing_is_unchanged():
+    robot = load_robot("coman_arm")
+    desired = reach("coman_arm")
+    # what scene_points computed before it took several paths
+    path_world = robot.base_to_world(desired)
+    before_points = np.concatenate([robot_points_world(robot), path_world])
+    before = frame_view(before_points, view_direction(path_world, robot.base_pose[0]))
+    for paths in (desired, [desired]):
+        points, direction = scene_points(robot, paths)
+        assert np.array_equal(points, before_points)
+        pose = CameraDirector(FakeServer()).aim(points, direction, force=False)  # type: ignore[arg-type]
+        assert np.array_equal(pose.position, before.position)
+        assert np.array_equal(pose.look_at, before.look_at)
+
+
+def movement_frame(robot, job_id: str, plan_index: int, iteration: int, desired_m):
+    from web_viewer.provider import IterationFrame
+
+    n = len(desired_m)
+    return IterationFrame(
+        job_id=job_id,
+        plan_index=plan_index,
+        iteration=iteration,
+        e_p=0.1,
+        mean_error_m=0.001,
+        times_s=np.arange(n) * 0.01,
+        path_m=desired_m,
+        qpos=np.tile(robot.make_data().qpos, (n, 1)),
+        desired_m=desired_m,
+        tp_w=np.zeros((robot.dof, 3)),
+        tp_tau_s=1.0,
+        tp_alpha_s=1.0,
+    )
+
+
+def test_live_view_reaims_an_untouched_camera_when_a_movement_leaves_the_box():
+    from tests.utils import free_port
+    from web_viewer import InMemoryProvider, LiveView
+    from web_viewer.provider import JobSummary
+
+    robot = load_robot("coman_arm")
+    near, far = reach("coman_arm"), far_reach()
+    inside = near + np.array([0.0, -0.05, 0.0])  # a third movement inside the framed box
+    provider = InMemoryProvider()
+    view = LiveView(provider, port=free_port())
+    try:
+        server = FakeServer()
+        view.camera = CameraDirector(server)  # type: ignore[arg-type]
+        untouched, moved = server.join(1), server.join(2)
+
+        def add(plan_index: int, iteration: int, desired) -> None:
+            frame = movement_frame(robot, "expand-1", plan_index, iteration, desired)
+            provider.add(JobSummary("expand-1", "coman_arm", "running", iteration), frame)
+
+        add(0, 0, near)
+        view.poll_once()
+        first = CameraPose(untouched.camera.position.copy(), untouched.camera.look_at.copy())
+        expected = frame_view(*scene_points(robot, near, robot_points_world(robot)))
+        assert np.allclose(first.position, expected.position)
+        assert np.allclose(moved.camera.look_at, first.look_at)
+        moved.camera.position = moved.camera.position + np.array([0.0, 0.0, 0.05])  # orbits
+        moved_at = moved.camera.position.copy()
+        add(1, 0, inside)
+        view.poll_once()  # inside the box: nobody re-aimed
+        assert np.array_equal(untouched.camera.position, first.position)
+        add(2, 0, far)
+        view.poll_once()  # outside: the untouched page frames every path, the moved one stays
+        both = [near, inside, far]
+        points = scene_points(robot, both)[0]
+        spread = spread_in_visible_image(
+            project(CameraPose(untouched.camera.position, untouched.camera.look_at), points),
+            DEFAULT_IMAGE_PX,
+        )
+        assert np.abs(spread).max() <= 1.0 + 1e-6
+        assert not np.allclose(untouched.camera.position, first.position)
+        assert np.array_equal(moved.camera.position, moved_at)
+        # picking another movement does not move the camera: every path is framed already
+        at = untouched.camera.position.copy()
+        view._pick_plan(2)
+        view.poll_once()
+        assert view.controls.plan.value == "2"
+        assert np.array_equal(untouched.camera.position, at)
+    finally:
+        view.server.stop()
