@@ -221,3 +221,14 @@ class Outcome:
             record.contact_impulse_ns,
             record,
         )
+
+
+#: A stiff run counts as matched when its error is within this share of the CMP's; outside
+#: it the bisection stopped at a bound (iiwa14: K_p x 100 still misses, the hammer pivots
+#: about the wrist), and a force ratio compares controllers of different accuracy.
+MATCH_TOLERANCE = 0.05
+
+
+def matched(cmp: Outcome, stiff: Outcome) -> bool:
+    """Whether ``stiff`` was tuned to ``cmp``'s error (the comparison's premise)."""
+    return abs(stiff.mean_error_m - cmp.mean_error_m) <= MATCH_TOLERANCE * cmp.mean_error_m
