@@ -80,6 +80,12 @@ def _hammer_deviations(r: str, d: dict[str, Any]) -> list[str]:
                 f"{air['ratio']:.2f}x; learned on it with eq. 10 stopped at first contact "
                 f"(opt-in), {free['ratio']:.2f}x (10 ms peak {free['ratio_10ms']:.2f}x)."
             )
+            same = h["equal_speed"]  # one strike speed, one state: only the gains differ
+            text += (
+                f" At one strike speed ({same['strike_speed_m_s']:.2f} m/s) the low gains' "
+                f"first-step peak is {same['ratio']:.2f}x the stiff ones': it is the face's "
+                f"momentum, whatever the gains (10 ms peak {same['ratio_10ms']:.2f}x)."
+            )
         found.append(text or "")
     found.append(_force_deviation(r, "unforeseen obstacle", d["obstacle"]) or "")
     return [f for f in found if f]

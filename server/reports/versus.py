@@ -149,6 +149,16 @@ def _ablation(key: str) -> Cell:
     return cell
 
 
+def _equal_speed(d: dict[str, Any], _: RobotRun) -> str:
+    e = d["hammer"]["equal_speed"]
+    return (
+        f"at {e['strike_speed_m_s']:.2f} m/s, K_p {e['kp_low_n_per_m']:,.0f} vs "
+        f"{e['kp_stiff_n_per_m']:,.0f} N/m: peak {e['peak_force_low_n']:.0f} vs "
+        f"{e['peak_force_stiff_n']:.0f} N, ratio {e['ratio']:.2f}; 10 ms {e['ratio_10ms']:.2f}; "
+        f"impulse {_ratio(e['impulse_low_ns'], e['impulse_stiff_ns'])}"
+    )
+
+
 #: (experiment, label, the paper's figure, how to read ours)
 ROWS: tuple[tuple[str, str, str, Cell], ...] = (
     ("reach", "Exp. 1: targets learned to e_c (8 reaches, 14 cm circle)",
@@ -202,6 +212,9 @@ ROWS: tuple[tuple[str, str, str, Cell], ...] = (
      "not in the paper", _ablation("learned_in_air")),
     ("hammer", "Exp. 3 opt-in: learned on the table, eq. 10 stopped at first contact "
      "(learn_in_contact false)", "not in the paper", _ablation("learned_free_space")),
+    ("hammer", "Exp. 3 control: one strike speed, low vs matched stiff gains, same state",
+     "not in the paper ('the interaction force is mainly a result of inertia', Sec. IV)",
+     _equal_speed),
     ("hammer", "Unforeseen obstacle (reach CMP): peak force CMP / stiff",
      "not measured ('significantly smaller ... with similar tracking performance', Sec. IV)",
      _obstacle),

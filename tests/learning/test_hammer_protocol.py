@@ -134,3 +134,15 @@ def test_stopped_at_first_contact_it_strikes_as_demonstrated(report) -> None:
     raw = free.cmp.peak_force_n / free.stiff.peak_force_n
     assert abs(raw - v_cmp / v_stiff) < 0.1 * v_cmp / v_stiff  # measured 1.19 vs 1.21
     assert 0.4 < free.cmp.smoothed_peak_n / free.stiff.smoothed_peak_n < 0.7  # measured 0.53
+
+
+def test_at_the_demonstrated_speed_the_gains_do_not_set_the_first_step(report) -> None:
+    """The control experiment: low and matched stiff gains (K_p 500 vs 16,785 N/m) striking
+    at the demonstration's 0.48 m/s from one state: raw peaks 737 vs 755 N (0.98); the 10 ms
+    mean (0.68) and the impulse (0.40) show the gains."""
+    same = report.equal_speed.to_dict()
+    assert abs(same["strike_speed_m_s"] - 0.48) < 0.01  # m/s: measured 0.483
+    assert same["kp_stiff_n_per_m"] == report.stiff.gains.kp_n_per_m
+    assert 0.93 < same["ratio"] <= 1.0
+    assert 0.5 < same["ratio_10ms"] < 0.85
+    assert same["impulse_low_ns"] < 0.6 * same["impulse_stiff_ns"]

@@ -36,6 +36,11 @@ opt-in ``learn_in_contact`` False (eq. 10 stops at each execution's first contac
 strikes at the demonstrated speed (0.47 m/s), its matched stiff controller at 0.39, and the
 raw peak ratio is that speed ratio (1.19), as a momentum-set first step must be.
 
+The control experiment (``equal_speed``, :mod:`~server.learning.protocols.impact`): the low
+gains and the matched stiff ones strike at the demonstrated speed from the same state, with
+a perfect feedforward. Their raw peaks are within a few % of each other (coman_arm 0.98);
+only the 10 ms mean and the impulse show the gains.
+
 iiwa14 diverges at the first impact: its hammer is held 0.25 m out from a 40 N m wrist (A6),
 and eq. 13's signal during the impact (beta_t = 1050 N s/m times the ~0.9 m/s the table takes
 out of the face) is 2.5-7 x the motor limits; the online TP saturates the wrist, the hammer
@@ -58,6 +63,7 @@ import numpy as np
 
 from server.learning.dmp import Dmp
 from server.learning.learner import IterationLog, LearningConfig, LearningResult, learn
+from server.learning.protocols.impact import EqualSpeed, strikes_at_equal_speed
 from server.learning.protocols.obstacle import ObstacleRuns, run_obstacle
 from server.learning.protocols.scored import (
     Outcome,
@@ -109,6 +115,13 @@ def strike_demo(scene: Robot) -> tuple[FloatArray, FloatArray]:
     return times, np.where((times < LIFT_S)[:, None], lift, strike)
 
 
+def demonstrated_strike_speed_m_s(scene: Robot) -> float:
+    """Downward speed of the demonstration on the step before it reaches the top [m/s]."""
+    times, positions = strike_demo(scene)
+    k = int(np.flatnonzero(positions[:, 2] <= table_top_z_m(scene))[0])
+    return float(positions[k - 2, 2] - positions[k - 1, 2]) / float(times[1] - times[0])
+
+
 def strike_dmp(scene: Robot) -> Dmp:
     times, positions = strike_demo(scene)
     return Dmp.fit(times, positions)
@@ -148,6 +161,9 @@ class HammerReport:
     #: stopped at each execution's first contact (``learn_in_contact`` False, the opt-in).
     learned_in_air: Ablation
     learned_free_space: Ablation
+    #: The control experiment: low and matched stiff gains striking at the demonstrated
+    #: speed from the same state (:mod:`~server.learning.protocols.impact`).
+    equal_speed: EqualSpeed
     obstacle: ObstacleRuns
 
     def to_dict(self) -> dict[str, Any]:
@@ -173,6 +189,7 @@ class HammerReport:
                 "pre_contact_s": self.pre_contact_steps * self.plan.dt_s,
                 "learned_in_air": self.learned_in_air.to_dict(),
                 "learned_free_space": self.learned_free_space.to_dict(),
+                "equal_speed": self.equal_speed.to_dict(),
             },
             "obstacle": self.obstacle.to_dict(),
         }
@@ -270,6 +287,8 @@ def run_hammer(
 
     in_air = ablation(hammer_scene(arm, HANDLE_DIR, table=False))
     free_space = ablation(scene, learn_in_contact=False)
+    speed = demonstrated_strike_speed_m_s(scene)
+    control = strikes_at_equal_speed(scene, table_z, low, stiff.gains, speed)
     obstacle = run_obstacle(arm, engine=engine, config=config)
     return HammerReport(
         robot=arm.name,
@@ -284,5 +303,6 @@ def run_hammer(
         stiff_factor=factor,
         learned_in_air=in_air,
         learned_free_space=free_space,
+        equal_speed=control,
         obstacle=obstacle,
     )
