@@ -31,17 +31,40 @@ SQLITE_BUSY_TIMEOUT_MS = 30_000
 #: for one. An idle SQLite connection costs a file handle and its page cache only.
 SQLITE_POOL_SIZE = 40
 _BEGIN_OPTION = "cmpdb_sqlite_begin"
+#: PostgreSQL: seconds to open a connection, and to wait for one of the pool.
+PG_CONNECT_TIMEOUT_S = 5
+PG_POOL_TIMEOUT_S = 10
 
 #: NaN/Inf are not JSON; refusing them here is the last guard before a row is written.
 json_serializer = functools.partial(json.dumps, allow_nan=False, separators=(",", ":"))
 
 
+def unencoded_credentials(url: str) -> bool:
+    """Whether the user name or password of ``url`` holds an unencoded "@", "/", "?" or "#"
+    (before its last "@"), so that no URL parser can tell where the password ends."""
+    rest = url.partition("://")[2]
+    at = rest.rfind("@")
+    return at >= 0 and any(ch in rest[:at] for ch in "@/?#")
+
+
 def make_engine(url: str, **kwargs: Any) -> Engine:
     """An engine for ``url`` with this project's connection settings."""
+    if unencoded_credentials(url):  # else the driver's error shows part of the password
+        raise ValueError(
+            "the database URL's user name or password holds an unencoded '@', '/', '?' or "
+            "'#': percent-encode them (%40, %2F, %3F, %23)"
+        )
     parsed = make_url(url)
     if parsed.get_backend_name() != "sqlite":
         with needs("team", f"the database URL {parsed.drivername}://..."):  # its driver
-            return create_engine(url, json_serializer=json_serializer, pool_pre_ping=True, **kwargs)
+            # fail fast when the server is down: a request (or /ready) waited 30 s for the
+            # pool (its default timeout) before it could say so
+            defaults: dict[str, Any] = {"pool_timeout": PG_POOL_TIMEOUT_S}
+            if parsed.get_backend_name() == "postgresql":
+                defaults["connect_args"] = {"connect_timeout": PG_CONNECT_TIMEOUT_S}
+            return create_engine(
+                url, json_serializer=json_serializer, pool_pre_ping=True, **(defaults | kwargs)
+            )
     if parsed.database and parsed.database != ":memory:":
         Path(parsed.database).parent.mkdir(parents=True, exist_ok=True)
         kwargs = {"pool_size": SQLITE_POOL_SIZE} | kwargs

@@ -41,6 +41,14 @@ def worker(
         json=settings.log_json if log_json is None else log_json,
     )
     url = database_url or settings.database_url
+    if not url.startswith(("postgresql", "postgres")):  # before anything is created
+        console.print(
+            f"cmpdb worker takes jobs from a PostgreSQL queue, not {redacted_url(url)}: set "
+            "CMPDB_DATABASE_URL or --database-url (the embedded default needs no worker)",
+            style="red",
+            markup=False,
+        )
+        raise typer.Exit(1)
     database = Database.connect(url)
     try:
         upgrade(database.engine)

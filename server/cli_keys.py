@@ -8,7 +8,8 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Annotated
+from pathlib import Path
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
@@ -30,12 +31,17 @@ def register(app: typer.Typer) -> None:
 
 
 @contextmanager
-def _database(database_url: str | None) -> Iterator[Database]:
+def _database(database_url: str | None, *, create: bool = True) -> Iterator[Database]:
+    """The database, migrated; ``create=False``: a missing SQLite file is an error (a read
+    must not leave an empty database behind)."""
     from db.migrate import upgrade
     from server.settings import VAR_DIR, Settings
 
     url = database_url or Settings().database_url
     if url.startswith("sqlite:///"):
+        path = Path(url.removeprefix("sqlite:///"))
+        if not create and not path.exists():
+            raise _fail(f"no database at {path}: give --database-url, or --url for a service")
         VAR_DIR.mkdir(exist_ok=True)
     database = Database.connect(url)
     try:
@@ -119,12 +125,30 @@ def revoke(
 def audit(
     limit: Annotated[int, typer.Option(min=1, help="How many events, newest first.")] = 50,
     database_url: DatabaseUrlOpt = None,
+    url: Annotated[
+        str | None,
+        typer.Option(
+            "--url",
+            envvar="CMPDB_URL",
+            help="Read GET /api/v1/audit of the service here (an admin key) instead of a database.",
+        ),
+    ] = None,
+    api_key: Annotated[
+        str | None, typer.Option("--api-key", envvar="CMPDB_API_KEY", help="An admin key.")
+    ] = None,
 ) -> None:
-    """Who created or revoked keys and deleted CMPs, and when."""
-    from db.repository.access import list_events
+    """Who created or revoked keys and deleted CMPs, and when: from the database
+    (--database-url, CMPDB_DATABASE_URL), or from the service at --url (CMPDB_URL)."""
+    if url is not None and database_url is None:
+        from server.cli_remote import connect
 
-    with _database(database_url) as database, database.read() as session:
-        events = list_events(session, limit=limit)
+        with connect(url, api_key) as client:
+            events: list[Any] = list(client.list_audit(limit=limit).data)
+    else:
+        from db.repository.access import list_events
+
+        with _database(database_url, create=False) as database, database.read() as session:
+            events = list(list_events(session, limit=limit))
     table = Table("id", "at", "actor", "action", "target", "detail")
     for e in events:
         detail = ", ".join(f"{k}={v}" for k, v in e.detail.items())

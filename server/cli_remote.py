@@ -9,6 +9,7 @@ service with its message and exit status 1. The client is imported inside the co
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
@@ -80,8 +81,10 @@ def connect(url: str | None, api_key: str | None) -> Iterator[CmpdbClient]:
     except ConnectionFailed as exc:
         fail(f"could not reach {url}: {exc.detail}")
     except Invalid as exc:
-        fields = "".join(f"\n  {e.field}: {e.detail}" for e in exc.errors)
-        fail(f"{exc.detail}{fields}")
+        if not exc.errors:
+            fail(exc.detail)
+        # the detail joins the same fields on one line: list them once, one per line
+        fail("refused:" + "".join(f"\n  {e.field or '(body)'}: {e.detail}" for e in exc.errors))
     except CmpdbError as exc:
         fail(exc.detail if exc.status is None else f"{exc.detail} ({exc.status} {exc.title})")
 
@@ -92,9 +95,12 @@ def print_json(model: BaseModel) -> None:
 
 def parse_query(text: str) -> list[float]:
     try:
-        return [float(part) for part in text.split(",")]
+        values = [float(part) for part in text.split(",")]
     except ValueError:
         fail(f"--query {text!r}: expected comma-separated numbers, e.g. 0.1,0")
+    if not all(math.isfinite(v) for v in values):
+        fail(f"--query {text!r}: every number must be finite (no nan or inf)")
+    return values
 
 
 def read_queries(queries: list[str] | None, queries_file: Path | None) -> list[list[float]]:
@@ -108,6 +114,10 @@ def read_queries(queries: list[str] | None, queries_file: Path | None) -> list[l
         ok = isinstance(loaded, list) and all(isinstance(row, list) for row in loaded)
         if not ok:
             fail(f"{queries_file}: expected a JSON list of queries, e.g. [[0.1, 0], [0, 0.1]]")
+        for i, row in enumerate(loaded):
+            numbers = all(isinstance(v, int | float) and not isinstance(v, bool) for v in row)
+            if not numbers or not all(math.isfinite(v) for v in row):
+                fail(f"{queries_file}: query {i} {row!r}: expected finite numbers")
         parsed.extend(loaded)
     if not parsed:
         fail("give at least one --query (or --queries-file)")

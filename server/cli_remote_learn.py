@@ -39,14 +39,19 @@ def learn(
         typer.Option(help="Local: goal offset DX DY DZ (m) from home (default 0.14 0 0)."),
     ] = None,
     duration: Annotated[
-        float | None, typer.Option(help="Local: movement duration tau (s) (default 1).")
+        float | None,
+        typer.Option(
+            min=0.1, max=60.0, help="Local: movement duration tau (s), 0.1-60 (default 1)."
+        ),
     ] = None,
     mean_error_mm: Annotated[
-        float | None, typer.Option(help="Local: e_c as a mean error (mm) (default 1).")
+        float | None,
+        typer.Option(min=1e-6, help="Local: e_c as a mean error (mm), > 0 (default 1)."),
     ] = None,
     engine: Annotated[str | None, typer.Option(help="exact (default) or reference.")] = None,
     max_iterations: Annotated[
-        int | None, typer.Option(help="Learning iterations at most (default 15).")
+        int | None,
+        typer.Option(min=1, max=100, help="Executions at most, the checks included (default 15)."),
     ] = None,
     url: UrlOpt = None,
     api_key: ApiKeyOpt = None,

@@ -71,10 +71,16 @@ def redacted_url(url: str) -> str:
     from sqlalchemy.engine import make_url
     from sqlalchemy.exc import ArgumentError
 
+    from db.engine import unencoded_credentials
+
+    scheme, sep, rest = url.partition("://")
+    if sep and unencoded_credentials(url):  # SQLAlchemy would cut the password short and
+        # show the rest of it as host, path or query
+        return f"{scheme}://***@{rest[rest.rindex('@') + 1 :]}"
     try:
         return make_url(url).render_as_string(hide_password=True)
     except ArgumentError:  # not a URL SQLAlchemy reads: show its scheme only
-        return url.split("://", 1)[0] + "://***" if "://" in url else "***"
+        return scheme + "://***" if sep else "***"
 
 
 @lru_cache

@@ -164,13 +164,25 @@ class LiveView:
 
     # -- poller ---------------------------------------------------------------------------
     def _poll_loop(self) -> None:
+        failing: str | None = None  # the error of the polls failing now, logged once
         while not self._stop.is_set():
             self._wake.wait(1.0 / self.poll_hz)
             self._wake.clear()
             try:
                 self.poll_once()
-            except Exception:  # a bad provider read must not kill the live view
-                log.exception("live view: poll failed")
+            except Exception as exc:  # a bad provider read must not kill the live view
+                # A database that is down fails every poll (5 a second): one traceback when
+                # it starts, one line when it changes, one when it recovers.
+                text = f"{type(exc).__name__}: {exc}"
+                if failing is None:
+                    log.exception("live view: poll failed (retrying quietly)")
+                elif text != failing:
+                    log.error("live view: poll still failing: %s", text)
+                failing = text
+            else:
+                if failing is not None:
+                    log.info("live view: polls work again")
+                failing = None
 
     def poll_once(self) -> None:
         """Read the provider once and redraw if anything changed (the poller's body)."""

@@ -22,7 +22,12 @@ from db.repository.robots import get_robot
 from server.learning.cmp import Cmp
 from server.learning.dmp import Dmp
 from server.learning.errors import InvalidInputError
-from server.learning.gpr.space import QUERY_SPACE_NAME_PATTERN
+from server.learning.gpr.space import (
+    QUERY_SPACE_NAME_PATTERN,
+    check_known_dimension,
+    payload_kg,
+    space_for,
+)
 from server.learning.tp import TorquePrimitive
 from server.learning.validation import finite
 
@@ -32,6 +37,10 @@ QUERY_SPACE_PATTERN = re.compile(QUERY_SPACE_NAME_PATTERN)
 NAME_MAX_CHARS = 200
 #: Largest accepted metadata object, serialized [bytes].
 METADATA_MAX_BYTES = 64 * 1024
+#: Nesting of arrays and objects in metadata: pydantic's serializer gives up at 255 and
+#: JSON parsers (the client's, Python's) at about 200, so a deeper object would be stored
+#: and then be unreadable.
+METADATA_MAX_DEPTH = 32
 
 
 def create_cmp(
@@ -63,6 +72,8 @@ def create_cmp(
         raise InvalidInputError("tp.w", f"needs {robot_record.dof} rows, one per joint")
     if status == CmpStatus.LEARNED and cmp.tp is None:
         raise InvalidInputError("tp", "a learned CMP needs a torque primitive")
+    check_known_dimension(query_space, int(cmp.c.size))
+    payload_kg(space_for(query_space, int(cmp.c.size)), cmp.c, cmp.metadata)  # jobs run it
     known_dim = query_space_dim(session, robot=robot, query_space=query_space)
     if known_dim is not None and known_dim != cmp.c.size:
         raise InvalidInputError(
@@ -106,6 +117,7 @@ def update_cmp(
         record.name = name
     if metadata is not None:
         record.meta = _json_object("metadata", metadata)
+        payload_kg(space_for(record.query_space, record.query_dim), record.query, record.meta)
     _flush_versioned(session, record, expected_version)
     return record
 
@@ -181,6 +193,8 @@ def _flush_versioned(session: Session, record: CmpRecord, expected_version: int)
 def _check_name(name: str) -> None:
     if not name.strip() or len(name) > NAME_MAX_CHARS:
         raise InvalidInputError("name", f"must be 1 to {NAME_MAX_CHARS} characters, not blank")
+    if any(ord(ch) < 32 or ord(ch) == 127 for ch in name):  # PostgreSQL refuses NUL in text
+        raise InvalidInputError("name", "must not hold control characters (NUL, newline, ...)")
 
 
 def _optional_error(field: str, value: float | None) -> float | None:
@@ -193,14 +207,48 @@ def _optional_error(field: str, value: float | None) -> float | None:
 
 
 def _json_object(field: str, value: Mapping[str, Any]) -> dict[str, Any]:
-    """A JSON object without NaN/Inf, at most METADATA_MAX_BYTES when serialized."""
+    """A JSON object without NaN/Inf, at most METADATA_MAX_BYTES when serialized and
+    METADATA_MAX_DEPTH levels deep."""
     if not isinstance(value, Mapping):
         raise InvalidInputError(field, "must be a JSON object")
+    if _depth(dict(value)) > METADATA_MAX_DEPTH:  # first: serializing it could recurse
+        raise InvalidInputError(field, f"nested deeper than {METADATA_MAX_DEPTH} levels")
     try:
         text = json_serializer(dict(value))
     except (TypeError, ValueError) as exc:
         raise InvalidInputError(field, f"not plain JSON without NaN/Inf ({exc})") from None
     if len(text.encode()) > METADATA_MAX_BYTES:
         raise InvalidInputError(field, f"larger than {METADATA_MAX_BYTES} bytes")
+    if "\\u0000" in text and _holds_nul(dict(value)):  # PostgreSQL's JSON cannot hold NUL
+        raise InvalidInputError(field, "must not hold a NUL character (\\u0000)")
     result: dict[str, Any] = json.loads(text)
     return result
+
+
+def _holds_nul(value: Any) -> bool:
+    """Whether a string in the parsed JSON ``value`` (keys too) holds a NUL."""
+    stack = [value]
+    while stack:
+        node = stack.pop()
+        if isinstance(node, str) and "\x00" in node:
+            return True
+        if isinstance(node, dict):
+            stack.extend(node.keys())
+            stack.extend(node.values())
+        elif isinstance(node, list):
+            stack.extend(node)
+    return False
+
+
+def _depth(value: Any) -> int:
+    """Levels of arrays and objects in a parsed JSON value (a scalar: 0); iterative, so
+    any depth is measured without recursion."""
+    deepest, stack = 0, [(value, 1)]
+    while stack:
+        node, level = stack.pop()
+        if isinstance(node, dict):
+            node = list(node.values())
+        if isinstance(node, list):
+            deepest = max(deepest, level)
+            stack.extend((child, level + 1) for child in node)
+    return deepest

@@ -297,3 +297,14 @@ def requeue(session: Session, *, job_id: int) -> JobRecord:
 def queued_job_ids(session: Session) -> list[int]:
     statement = select(JobRecord.id).where(JobRecord.status == JobStatus.QUEUED.value)
     return [int(v) for v in session.scalars(statement.order_by(JobRecord.id)).all()]
+
+
+def unfinished_jobs_of_cmp(session: Session, *, cmp_id: int) -> list[int]:
+    """Ids of the learn and evaluate jobs on ``cmp_id`` that may still run: queued, running
+    or interrupted (resumable). Unfinished jobs are few, so params are read here rather than
+    queried as JSON (which SQLite and PostgreSQL spell differently)."""
+    statement = select(JobRecord.id, JobRecord.params).where(
+        JobRecord.type.in_(("learn", "evaluate")),
+        JobRecord.status.notin_([status.value for status in TERMINAL_JOB_STATUSES]),
+    )
+    return [int(i) for i, params in session.execute(statement) if params.get("cmp_id") == cmp_id]

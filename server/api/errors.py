@@ -11,6 +11,7 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 
@@ -114,9 +115,17 @@ def _core_field(field: str) -> str:
 async def _on_request_validation(request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, RequestValidationError)
     errors = []
+    body = exc.body if isinstance(exc.body, dict) else {}
     for item in exc.errors():
         location, *path = item.get("loc", ("body",))
-        errors.append(field_error(path, str(item.get("msg", "invalid")), str(location)))
+        message = str(item.get("msg", "invalid"))
+        if item.get("type") == "json_invalid":
+            # pydantic's loc is the character offset, not a field: the whole body is bad
+            where = f" at character {path[0]}" if path else ""
+            path, message = [], f"{message}{where}: the body is not valid JSON"
+        elif location == "body" and path and path[0] == body.get("type") and path[0] not in body:
+            path = path[1:]  # a tagged union's tag (the job "type"), not a key of the body
+        errors.append(field_error(path, message, str(location)))
     detail = "; ".join(f"{error.field or error.location}: {error.detail}" for error in errors)
     return problem_response(request, 422, detail or "invalid request", errors=errors)
 
@@ -145,6 +154,14 @@ async def _on_model_unavailable(request: Request, exc: Exception) -> JSONRespons
     return problem_response(request, 503, str(exc))
 
 
+async def _on_database_down(request: Request, exc: Exception) -> JSONResponse:
+    # The driver's text names host and port (never the password); the client needs neither.
+    log.error("database unavailable on %s %s: %s", request.method, request.url.path, exc)
+    return problem_response(
+        request, 503, "the database is unavailable; try again later", headers={"Retry-After": "5"}
+    )
+
+
 async def _on_http(request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, StarletteHTTPException)
     detail = exc.detail if isinstance(exc.detail, str) else HTTPStatus(exc.status_code).phrase
@@ -168,9 +185,29 @@ def _allowed_methods(request: Request) -> str:
     )
 
 
-async def _on_unexpected(request: Request, exc: Exception) -> JSONResponse:
-    log.exception("unhandled error on %s %s", request.method, request.url.path, exc_info=exc)
-    return problem_response(request, 500, "internal error; the request changed nothing")
+#: Methods that never write: a 500 on one of them changed nothing.
+_READS = frozenset({"GET", "HEAD", "OPTIONS"})
+
+
+async def unexpected_error(request: Request, exc: Exception) -> JSONResponse:
+    rid = str(getattr(request.state, "request_id", "-"))
+    log.exception(
+        "unhandled error on %s %s",
+        request.method,
+        request.url.path,
+        exc_info=exc,
+        extra={"request_id": rid},
+    )
+    # A write's transaction may have committed before the error (while the answer was
+    # built), so only a read can promise that nothing changed.
+    detail = (
+        "internal error; the request changed nothing"
+        if request.method in _READS
+        else "internal error; read the resource back before retrying: the change may have "
+        "been stored"
+    )
+    # RequestIdMiddleware, which calls this, puts the id in X-Request-ID too
+    return problem_response(request, 500, f"{detail} (request id {rid})")
 
 
 def _document_problems(app: FastAPI) -> None:
@@ -212,8 +249,10 @@ def install_problem_handlers(app: FastAPI) -> None:
         StaleVersionError: _on_stale,
         NothingToGeneralizeError: _on_conflict,
         ModelUnavailableError: _on_model_unavailable,
+        # a lost or refused connection (PostgreSQL down, SQLite locked past its timeout)
+        OperationalError: _on_database_down,
         StarletteHTTPException: _on_http,
-        Exception: _on_unexpected,
+        Exception: unexpected_error,  # RequestIdMiddleware answers first; a fallback
     }
     for exc_type, handler in handlers.items():
         app.add_exception_handler(exc_type, handler)

@@ -22,6 +22,7 @@ from server.api.cache import PublicJsonCache
 from server.api.catalog import RobotCatalog, RobotRegistry
 from server.api.docs import install_docs
 from server.api.errors import install_problem_handlers
+from server.api.head import HeadAsGetMiddleware
 from server.api.metrics import Metrics
 from server.api.request_log import RequestIdMiddleware
 from server.api.routes import access, cmps, generalize, health, jobs, robots, root, transfer
@@ -106,6 +107,7 @@ def create_app(
     # allowed): revoking the last key must never open the service to the network.
     app.state.keys = KeyStore(app.state.db, always_required=not is_loopback(settings.host))
     install_problem_handlers(app)
+    app.add_middleware(HeadAsGetMiddleware)  # innermost: auth and routes see a GET
     app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
     if settings.cors_origins:
         app.add_middleware(

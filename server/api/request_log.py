@@ -14,8 +14,10 @@ import re
 import secrets
 import time
 
+from starlette.requests import Request
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from server.api.errors import unexpected_error
 from server.api.metrics import Metrics
 from server.logs import request_id
 
@@ -60,18 +62,30 @@ class RequestIdMiddleware:
         given = dict(scope["headers"]).get(HEADER, b"")
         rid = given.decode() if _TOKEN.match(given) else new_request_id()
         token = request_id.set(rid)
+        # for the 500 handler, which Starlette runs outside this middleware (after the reset)
+        scope.setdefault("state", {})["request_id"] = rid
         status = 500
         started = time.perf_counter()
 
+        started = False
+
         async def send_with_id(message: Message) -> None:
-            nonlocal status
+            nonlocal status, started
             if message["type"] == "http.response.start":
-                status = int(message["status"])
+                status, started = int(message["status"]), True
                 message["headers"] = [*message.get("headers", []), (HEADER, rid.encode())]
             await send(message)
 
         try:
             await self.app(scope, receive, send_with_id)
+        except Exception as exc:
+            if started:  # mid-response: nothing else can be sent
+                raise
+            # Answered here rather than by Starlette's outermost handler, which re-raises
+            # after it: uvicorn then logged a second traceback and closed the connection,
+            # so a keep-alive client's next request failed too.
+            response = await unexpected_error(Request(scope), exc)
+            await response(scope, receive, send_with_id)
         finally:
             elapsed_s = time.perf_counter() - started
             log.info("%s %s %d %.1f ms", scope["method"], scope["path"], status, elapsed_s * 1e3)

@@ -11,6 +11,7 @@ import numpy as np
 from sqlalchemy.orm import Session
 
 from db.engine import Database
+from db.errors import RecordNotFoundError
 from db.models import CmpRecord, CmpStatus, JobStatus, Provenance
 from db.repository.cmp_queries import get_cmp
 from db.repository.cmps import cmp_value, create_cmp, set_learned_state
@@ -27,7 +28,7 @@ from server.learning.cmp import Cmp
 from server.learning.errors import CmpError
 from server.learning.expansion import rounds
 from server.learning.gpr.model import GprModel
-from server.learning.gpr.space import QuerySpace, space_for
+from server.learning.gpr.space import QuerySpace, payload_kg, space_for
 from server.learning.learner import IterationLog, LearningConfig, learn
 from server.learning.params import LearningParams
 from server.learning.protocols.setup import learning_params, make_engine
@@ -72,6 +73,8 @@ def run_job(
             status, reason, ids = JobStatus.CANCELLED, "cancelled", None
         except CmpError as exc:  # bad input discovered at run time: a clear failure
             status, reason, ids = JobStatus.FAILED, str(exc), None
+        except RecordNotFoundError as exc:  # its CMP was deleted before or while it ran
+            status, reason, ids = JobStatus.FAILED, f"{exc} (deleted while the job ran)", None
         except Exception as exc:  # never leave a job "running" behind
             log.exception("job %s crashed", job_id)
             status, reason, ids = JobStatus.FAILED, f"internal error: {exc!r}", None
@@ -149,7 +152,11 @@ def _learn_job(
     plan = ExecutionPlan(cmp.dmp, robot.timestep_s, n_basis=cmp.tp.n_basis if cmp.tp else 30)
     init = params.get("init", "zero")
     tp0 = last_tps(db, job_id).get(0) if params.get("resume") else None
-    check_first = False
+    # Resumed: the persisted TP is checked first, as a warm start is. The RLS covariance P
+    # died with the worker, and a learning execution with a fresh P_0 from a nearly learned
+    # TP could run away (a 40 s reach killed during its check diverged on takeover); when
+    # the kill came during the check, this redoes exactly that check.
+    check_first = tp0 is not None
     if tp0 is None:
         if init == "current" and cmp.tp is not None:
             tp0 = cmp.tp
@@ -162,7 +169,9 @@ def _learn_job(
         else:
             tp0 = plan.zero_tp(robot.dof)
     tp0 = plan.retime(tp0)
-    with _engine(robot, learning) as engine:
+    # the payload the CMP is for (its query's, in a space with one): the TP learns to hold it
+    payload = payload_kg(space_for(space_name, cmp.c.size), cmp.c, cmp.metadata)
+    with _engine(robot, learning, payload) as engine:
         (result,) = learn(
             engine,
             [plan],
@@ -181,6 +190,12 @@ def _learn_job(
     }.get(init)
     with db.transaction() as session:
         current = get_cmp(session, cmp_id=cmp_id)  # its latest version (a PATCH may have run)
+        if (
+            init == "current"
+            and result.iterations > 0
+            and current.provenance == Provenance.GENERALIZED
+        ):
+            provenance = Provenance.LEARNED_FROM_GENERALIZED  # a generalized TP, learned on
         set_learned_state(
             session,
             cmp_id=cmp_id,
@@ -204,9 +219,11 @@ def _evaluate_job(
     with db.read() as session:
         record: CmpRecord = get_cmp(session, cmp_id=cmp_id)
         cmp = cmp_value(record)
+        space = space_for(record.query_space, record.query_dim)
     robot = load_robot(record.robot)
     learning = job_learning_params(robot, params)
-    payload = float(params.get("payload_kg", cmp.metadata.get("payload_kg", 0.0)) or 0.0)
+    payload = params.get("payload_kg")  # the request's (the schema bounds it), else the CMP's
+    payload = payload_kg(space, cmp.c, cmp.metadata) if payload is None else float(payload)
     n_basis = cmp.tp.n_basis if cmp.tp is not None else 30
     plan = ExecutionPlan(cmp.dmp, robot.timestep_s, n_basis=n_basis)
     tp = plan.retime(cmp.tp) if cmp.tp is not None else plan.zero_tp(robot.dof)

@@ -121,8 +121,8 @@ def run_round(
 ) -> list[QueryOutcome]:
     """Learn ``members`` (one round) from ``snapshot``; outcomes in query order.
 
-    ``resumed`` queries continue learning from their persisted TP (in one call of their
-    own: they start with a learning execution, the others with a check of the estimate).
+    ``resumed`` queries continue from their persisted TP (in one call of their own, which
+    starts with a check of that TP, as the others start with a check of the estimate).
     Every execution is persisted by ``progress``, which also raises on cancellation.
     """
     config = members[0].config
@@ -137,7 +137,15 @@ def run_round(
     again = [q for q in members if q.index in resumed]
     if again:
         tps = [q.plan.retime(resumed[q.index]) for q in again]
-        results = learn(engine, [q.plan for q in again], tps, config, iter_callback=recorder(again))
+        # checked first, as a resumed learn job (server.jobs.execute): P died with the worker
+        results = learn(
+            engine,
+            [q.plan for q in again],
+            tps,
+            config,
+            check_first=True,
+            iter_callback=recorder(again),
+        )
         provenance = Provenance.LEARNED_FROM_GENERALIZED if snapshot else Provenance.ZERO
         for q, result in zip(again, results, strict=True):
             outcomes[q.index] = QueryOutcome(q, result, len(snapshot), provenance)

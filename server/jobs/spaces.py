@@ -10,7 +10,12 @@ import numpy as np
 
 from server.learning.dmp import Dmp
 from server.learning.errors import InvalidInputError
-from server.learning.gpr.space import GOAL_DURATION_PAYLOAD, QuerySpace, space_for
+from server.learning.gpr.space import (
+    GOAL_DURATION_PAYLOAD,
+    MAX_PAYLOAD_KG,
+    QuerySpace,
+    space_for,
+)
 from server.learning.protocols.setup import REACH_DURATION_S, reach_dmp
 from server.learning.robots import Robot
 from server.learning.validation import FloatArray
@@ -32,7 +37,6 @@ def default_expand_space(dim: int) -> QuerySpace:
 #: durations and payloads bracket the protocols' 0.8-1.2 s and 0-1 kg widely.
 MAX_GOAL_OFFSET_M = 2.0
 DURATION_RANGE_S = (0.1, 60.0)
-MAX_PAYLOAD_KG = 50.0
 
 
 def check_expand_query(space: QuerySpace, c: FloatArray, field: str = "query") -> None:

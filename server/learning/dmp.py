@@ -129,7 +129,9 @@ class Dmp:
         if t.size < 3:  # y_ddot of eq. 2: second-order differences take 3 samples
             raise InvalidInputError("times", f"needs at least 3 samples, got {t.size}")
         y = bounded_array("positions", positions, (t.size, None), MAX_ABS_POSITION_M, "m")
-        basis = RbfBasis(int(n_basis), alpha_x)  # validates n_basis
+        if isinstance(n_basis, bool) or not isinstance(n_basis, int | np.integer):
+            raise InvalidInputError("n_basis", f"must be an integer, got {n_basis!r}")
+        basis = RbfBasis(int(n_basis), alpha_x)  # validates its range
         if t.size < basis.n_basis:
             raise InvalidInputError(
                 "positions", f"{t.size} samples is fewer than n_basis = {basis.n_basis}"

@@ -62,8 +62,10 @@ class LearningConfig:
             raise InvalidInputError("check_below", "must be >= 1 (a check must be able to pass)")
         if not 0.0 < self.lam <= 1.0:
             raise InvalidInputError("lambda", f"must lie in (0, 1], got {self.lam}")
-        if self.max_iterations < 1:
-            raise InvalidInputError("max_iterations", "must be >= 1")
+        for name in ("max_iterations", "growth_patience"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+                raise InvalidInputError(name, f"must be an integer >= 1, got {value!r}")
 
     def e_c(self, plan: ExecutionPlan) -> float:
         return self.mean_error_m * plan.n_steps
@@ -188,6 +190,18 @@ def _divergence(
     return None
 
 
+def _out_of_executions(n: int, last: IterationLog, learned: bool, e_c: float) -> str:
+    """Why learning stopped at ``max_iterations``, as the last execution shows it."""
+    if learned and last.e_p < e_c:
+        # e_p met e_c while the weights changed: only a fixed-TP execution can say if the TP
+        # does, and none was left (the result is the TP that ran, whose e_p is known)
+        return (
+            f"stopped after {n} executions: the last met e_c while learning (e_p "
+            f"{last.e_p:.3g} < {e_c:.3g}), with none left to check its TP with the weights fixed"
+        )
+    return f"stopped: e_p >= e_c after {n} executions"
+
+
 def learn(
     engine: Engine,
     plans: Sequence[ExecutionPlan],
@@ -241,7 +255,7 @@ def learn(
             elif reason is not None:
                 stop(i, before, False, reason)
             elif iteration + 1 == config.max_iterations:
-                stop(i, before, False, f"stopped: e_p >= e_c after {iteration + 1} executions")
+                stop(i, before, False, _out_of_executions(iteration + 1, log, learned, e_cs[i]))
             else:
                 if not learned and iteration == 0 and log.e_p < WARM_START_BELOW * e_cs[i]:
                     _as_learned_once(regressions[i], plans[i])

@@ -23,9 +23,10 @@ from db.repository import cmps as repo
 from db.repository import generalize as queries
 from db.repository.generalize import LearnedSpace
 from server.jobs.examples import LearnedSource, NoExamplesError
-from server.learning.cmp import Cmp
+from server.learning.cmp import MAX_ABS_QUERY, Cmp
 from server.learning.errors import InvalidInputError
 from server.learning.generalize import GprCache, GprModel, space_for
+from server.learning.validation import bounded_array
 
 _EXAMPLE_INDEX = re.compile(r"examples\[(\d+)\]")
 
@@ -107,6 +108,7 @@ def resolve_space(
     """The learned space named, or the only one the query fits; NothingToGeneralizeError when
     there is nothing to generalize from, InvalidInputError("query_space"/"query") when the
     choice is wrong."""
+    bounded_array("query", query, (None,), MAX_ABS_QUERY, "")  # nonsense is a 422, stored or not
     spaces = queries.learned_spaces(session, robot=robot)
     if query_space is not None:
         chosen = next((learned for learned in spaces if learned.name == query_space), None)

@@ -203,3 +203,66 @@ def test_405_allows_every_method_of_the_path(
     response = api.request(method, path)
     _problem(response, 405)
     assert response.headers["allow"] == allow
+
+
+def test_a_crash_names_its_request_and_promises_nothing_it_cannot(
+    tmp_path, monkeypatch, caplog
+) -> None:
+    """An unexpected error is a 500 whose detail, header and log line carry the request id
+    (the log line had ``req=-``: Starlette runs the handler outside the middleware). Only a
+    read says it changed nothing: a write may have committed before the error."""
+    from server.api.routes import cmps as routes
+
+    def broken(*_args, **_kwargs):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(routes, "cmp_public", broken)
+    app = create_app(Settings(database_url=f"sqlite:///{tmp_path / 'c.sqlite3'}", viewer_port=0))
+    with TestClient(app, raise_server_exceptions=False) as client:
+        created = client.post(CMPS, json=cmp_create_body(), headers={"X-Request-ID": "req-w1"})
+        read = client.get(f"{CMPS}/1", headers={"X-Request-ID": "req-r1"})
+    write = _problem(created, 500)
+    assert created.headers["x-request-id"] == "req-w1" and "req-w1" in write["detail"]
+    assert "may have been stored" in write["detail"]
+    assert "changed nothing" in _problem(read, 500)["detail"]
+    crashes = [r for r in caplog.records if r.getMessage().startswith("unhandled error")]
+    assert [getattr(r, "request_id", None) for r in crashes] == ["req-w1", "req-r1"]
+
+
+def test_a_lost_database_is_a_503_not_a_500(tmp_path, monkeypatch) -> None:
+    """PostgreSQL stopped under a running API: every request was a 500 /problems/internal."""
+    from sqlalchemy.exc import OperationalError
+
+    from server.api.routes import cmps as routes
+
+    def down(*_args, **_kwargs):
+        raise OperationalError("INSERT ...", {}, ConnectionRefusedError("127.0.0.1:5432"))
+
+    monkeypatch.setattr(routes.repo, "create_cmp", down)
+    app = create_app(Settings(database_url=f"sqlite:///{tmp_path / 'd.sqlite3'}", viewer_port=0))
+    with TestClient(app, raise_server_exceptions=False) as client:
+        answer = client.post(CMPS, json=cmp_create_body())
+    body = _problem(answer, 503)
+    assert body["type"] == "/problems/unavailable" and answer.headers["retry-after"] == "5"
+    assert "5432" not in body["detail"]  # the driver's text stays in the log
+
+
+def test_after_a_500_the_connection_serves_the_next_request(tmp_path, monkeypatch) -> None:
+    """Starlette's last-resort handler re-raised after answering: uvicorn logged a second
+    traceback and closed the keep-alive connection, so the client's next call failed with
+    'Connection reset by peer'."""
+    import httpx
+
+    from server.api.routes import cmps as routes
+    from tests.utils import serving_in_thread
+
+    def broken(*_args, **_kwargs):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(routes, "cmp_public", broken)
+    url = f"sqlite:///{tmp_path / 'k.sqlite3'}"
+    app = create_app(Settings(database_url=url, viewer_port=0, job_runner="none"))
+    with serving_in_thread(app) as root, httpx.Client(base_url=root, timeout=30) as client:
+        assert client.post(CMPS, json=cmp_create_body()).status_code == 500
+        assert client.get("/api/v1/health").status_code == 200  # the same connection
+        assert client.get("/api/v1/robots").status_code == 200

@@ -8,6 +8,7 @@ from typer.testing import CliRunner
 from server.api.main import create_app
 from server.cli import app as cli
 from server.settings import Settings
+from tests.utils import serving_in_thread
 
 
 def _run(*args: str) -> str:
@@ -37,6 +38,20 @@ def test_keys_from_the_command_line(tmp_path) -> None:
 
     audit = " ".join(_run("audit", "--database-url", url).split())
     assert "key.create" in audit and "key.revoke" in audit and "cli" in audit
+
+
+def test_audit_reads_a_service_or_an_existing_database_only(tmp_path) -> None:
+    """With CMPDB_URL set it read ./var/cmpdb.sqlite3 instead, creating it if missing."""
+    url = f"sqlite:///{tmp_path / 'audit.sqlite3'}"
+    output = _run("keys", "create", "--role", "admin", "--name", "boss", "--database-url", url)
+    key = output.strip().splitlines()[-1]
+    with serving_in_thread(create_app(Settings(database_url=url, viewer_port=0))) as root:
+        remote = " ".join(_run("audit", "--url", root, "--api-key", key).split())
+    assert "key.create" in remote and "boss" in remote
+    missing = tmp_path / "none.sqlite3"
+    result = CliRunner().invoke(cli, ["audit", "--database-url", f"sqlite:///{missing}"])
+    assert result.exit_code == 1 and "no database at" in result.output
+    assert not missing.exists()
 
 
 def test_bad_key_requests_name_what_is_wrong(tmp_path) -> None:

@@ -9,6 +9,7 @@ import time
 import fastapi.routing
 import httpx
 import numpy as np
+import pytest
 from alembic.script import ScriptDirectory
 from fastapi.testclient import TestClient
 from sqlalchemy import inspect
@@ -117,6 +118,23 @@ def test_urls_are_printed_with_the_password_hidden(db_url: str) -> None:
     result = CliRunner().invoke(cli, ["db", "upgrade", "--database-url", with_password])
     assert result.exit_code == 0, result.output
     assert "s3cret-pw" not in result.output and "***" in result.output
+
+
+@pytest.mark.parametrize("password", ["s3cr3t-P@ss", "p%w/d:x@y#z?&=+ q"])
+def test_an_unencoded_password_is_neither_shown_nor_sent(password: str) -> None:
+    """SQLAlchemy cut such a password at its first '@' or '/': the rest was printed as the
+    host (``auditor:***@ss@127.0.0.1``) and the driver's error repeated it."""
+    from db.engine import make_engine
+    from server.settings import redacted_url
+
+    url = f"postgresql+psycopg://auditor:{password}@127.0.0.1:5432/cmp"
+    assert redacted_url(url) == "postgresql+psycopg://***@127.0.0.1:5432/cmp"
+    with pytest.raises(ValueError, match="percent-encode") as refused:
+        make_engine(url)
+    assert not any(part in str(refused.value) for part in ("ss@", "y#z", password))
+    result = CliRunner().invoke(cli, ["db", "upgrade", "--database-url", url])
+    assert result.exit_code != 0
+    assert "ss@" not in result.output and "y#z" not in result.output
 
 
 def test_cors_is_off_by_default_and_allows_configured_origins(tmp_path) -> None:

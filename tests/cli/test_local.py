@@ -90,3 +90,11 @@ def test_an_unexpected_error_ends_with_its_message() -> None:
     result = invoke("db", "upgrade", "--database-url", "bogus://nowhere")
     assert failed_cleanly(result), result.output
     assert "error: NoSuchModuleError" in result.output
+
+
+def test_a_worker_on_sqlite_is_refused_before_it_creates_anything(tmp_path: Path) -> None:
+    """It created and migrated the SQLite file, then refused: 'needs a PostgreSQL URL'."""
+    path = tmp_path / "never.sqlite3"
+    refused = invoke("worker", "--database-url", f"sqlite:///{path}", "--burst")
+    assert failed_cleanly(refused) and "PostgreSQL queue" in refused.output
+    assert not path.exists()

@@ -131,7 +131,7 @@ def test_cancel_and_the_conflicts_of_finished_jobs(service: Service, learned: in
             client.resume_job(job_id)  # only an interrupted job resumes
         with pytest.raises(Invalid) as bad:
             client.create_job({"type": "learn", "cmp_id": learned, "max_iterations": 0})
-        assert bad.value.fields == ["learn.max_iterations"]
+        assert bad.value.fields == ["max_iterations"]
 
 
 def test_generalize(service: Service, learned: int) -> None:

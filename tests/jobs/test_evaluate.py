@@ -83,4 +83,4 @@ def test_bad_learning_settings_are_refused(jobs_api: TestClient, field: str, val
     body = {"type": "learn", "cmp_id": created.json()["id"], field: value}
     response = jobs_api.post("/api/v1/jobs", json=body)
     assert response.status_code == 422
-    assert any(error["field"] == f"learn.{field}" for error in response.json()["errors"])
+    assert any(error["field"] == field for error in response.json()["errors"])

@@ -187,3 +187,46 @@ def test_checking_from_above_e_c_stores_what_the_paper_rule_stores(coman, two_pl
         assert default.executions <= paper.executions
         for result in (paper, default):
             assert not result.final.learned and result.final.e_p < result.e_c
+
+
+def test_out_of_executions_says_what_the_last_one_showed(coman) -> None:
+    """A budget spent on a learning execution that met e_c: the reason said "e_p >= e_c"
+    (with the last mean error 0.89 mm against e_c's 1 mm); it now says no check was left."""
+    (plan,) = plans_for(coman, [reach_dmp(coman, np.array([0.1, 0.05, 0.0]))])
+    with make_engine(coman) as engine:
+        (short,) = learn(engine, [plan], config=LearningConfig(max_iterations=2))
+    last = short.trace[-1]
+    assert not short.converged and last.learned and last.e_p < short.e_c  # met while learning
+    assert "none left to check its TP" in short.stop_reason
+    assert short.tp is last.tp  # the TP that ran: its e_p is the one known
+    with make_engine(coman) as engine:
+        (one,) = learn(engine, [plan], config=LearningConfig(max_iterations=1))
+    assert one.trace[-1].e_p > one.e_c and one.stop_reason.startswith("stopped: e_p >= e_c")
+
+
+def test_a_resume_that_checks_first_redoes_the_check_bit_for_bit(coman) -> None:
+    """How jobs resume (server.jobs.execute, rounds): from the last persisted TP with
+    check_first. Killed while the check of a learned TP ran, the resumed job runs that same
+    check, so it ends as the uninterrupted run did (e_p identical, one execution)."""
+    (plan,) = plans_for(coman, [reach_dmp(coman, np.array([0.1, -0.1, 0.0]))])
+    with make_engine(coman) as engine:
+        (straight,) = learn(engine, [plan])
+    assert straight.converged and not straight.final.learned
+    persisted = straight.trace[-2].tp_next  # what the last learning execution left
+    with make_engine(coman) as engine:
+        (resumed,) = learn(engine, [plan], [persisted], check_first=True)
+    assert resumed.converged and resumed.executions == 1
+    assert resumed.final.e_p == straight.final.e_p
+    assert np.array_equal(resumed.tp.w, straight.tp.w)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("max_iterations", 2.5), ("max_iterations", True), ("growth_patience", 0)],
+)
+def test_counts_are_integers_named_when_wrong(field: str, value) -> None:
+    """2.5 executions was accepted and failed later with a TypeError in learn()."""
+    from server.learning.errors import InvalidInputError
+
+    with pytest.raises(InvalidInputError, match=field):
+        LearningConfig(**{field: value})

@@ -169,3 +169,46 @@ def test_an_unchanged_pose_and_unchanged_paths_are_not_sent_again(view, monkeypa
     view.poll_once()
     assert view.redraws >= 2 and sent == []
     assert view.paths.drawn == {"desired", "earlier", "learned"}
+
+
+class _DownProvider:
+    """A provider whose database is down until ``up`` is set."""
+
+    def __init__(self) -> None:
+        self.up = False
+        self.reads = 0
+
+    def jobs(self):
+        self.reads += 1
+        if not self.up:
+            raise ConnectionRefusedError("connection to 127.0.0.1:5432 refused")
+        return []
+
+    def frames(self, job_id, after=-1):
+        return []
+
+
+def test_a_database_that_is_down_is_logged_once_not_per_poll(caplog):
+    """Down for a minute, the view logged 189 tracebacks (24,393 lines), 3 a second."""
+    import logging
+    import time
+
+    caplog.set_level(logging.INFO, logger="web_viewer.app")
+    provider = _DownProvider()
+    live = LiveView(provider, port=free_port(), poll_hz=50.0).start()
+    try:
+        deadline = time.monotonic() + 10.0
+        while provider.reads < 20 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        provider.up = True
+        start = provider.reads
+        while provider.reads < start + 3 and time.monotonic() < deadline:
+            time.sleep(0.02)
+    finally:
+        live.stop()
+        live.server.stop()
+    assert provider.reads >= 20
+    lines = [r for r in caplog.records if r.name == "web_viewer.app"]
+    failed = [r for r in lines if "poll failed" in r.getMessage()]
+    assert len(failed) == 1 and failed[0].exc_info is not None  # one traceback
+    assert any("work again" in r.getMessage() for r in lines)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Query, Response
+from fastapi import APIRouter, HTTPException, Query, Response
 from starlette.concurrency import run_in_threadpool
 
 from db.engine import Database
@@ -12,6 +12,7 @@ from db.models import CmpRecord, CmpStatus, Provenance
 from db.repository import cmp_queries as queries
 from db.repository import cmps as repo
 from db.repository.access import record_event
+from db.repository.jobs import unfinished_jobs_of_cmp
 from db.repository.robots import ensure_robot
 from server.api.auth import WRITE_ACCESS, Admin
 from server.api.cache import PublicJsonCache
@@ -179,6 +180,13 @@ def delete_cmp(
 ) -> Response:
     """Delete a CMP (admin); the audit log keeps who did it and the CMP's name."""
     record = queries.get_cmp(session, cmp_id=cmp_id)
+    using = unfinished_jobs_of_cmp(session, cmp_id=cmp_id)
+    if using:
+        # the job would fail when it stores its TP; the user decides: cancel, then delete
+        jobs = ", ".join(str(job_id) for job_id in using)
+        raise HTTPException(
+            409, f"cmp {cmp_id} is in use by unfinished job(s) {jobs}: cancel first"
+        )
     target = f"cmp {cmp_id}"
     detail = {"name": record.name, "robot": record.robot, "version": record.version}
     repo.delete_cmp(session, cmp_id=cmp_id, expected_version=version)

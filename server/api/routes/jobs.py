@@ -36,11 +36,16 @@ from server.api.schemas.jobs import (
     QueryResultPublic,
 )
 from server.jobs.examples import learned_examples
-from server.jobs.spaces import check_expand_query, default_expand_space
+from server.jobs.spaces import DURATION_RANGE_S, check_expand_query, default_expand_space
+from server.learning.dmp import Dmp
 from server.learning.errors import InvalidInputError
 from server.learning.gpr.space import space_for
+from server.learning.robots import Robot
+from server.learning.sim.plan import MAX_START_GAP_M, start_gap_m
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
+#: The longest movement a learn or evaluate job runs [s], as for expand queries.
+MAX_JOB_MOVEMENT_S = DURATION_RANGE_S[1]
 MAX_PAGE = 200
 #: Key in a job's params of its procrastinate job id (team mode).
 PROCRASTINATE_ID = "procrastinate_id"
@@ -99,6 +104,20 @@ def create_job(
     else:
         cmp = get_cmp(session, cmp_id=body.cmp_id)
         params["robot"] = cmp.robot
+        dmp = Dmp.from_dict(cmp.dmp)
+        if dmp.tau_s > MAX_JOB_MOVEMENT_S:  # memory and time grow with it: 120 s took 384 MB
+            raise InvalidInputError(
+                "cmp_id",
+                f"cmp {cmp.id}'s movement lasts {dmp.tau_s:.4g} s; a job runs movements of at "
+                f"most {MAX_JOB_MOVEMENT_S:g} s",
+            )
+        if isinstance(body, LearnJobCreate):
+            _check_start(catalog.registry.load_robot(cmp.robot), cmp.id, dmp)
+        if isinstance(body, LearnJobCreate) and body.init == "current" and cmp.tp is None:
+            raise HTTPException(
+                409,
+                f"cmp {cmp.id} has no TP to start from: use init 'zero' or 'generalized'",
+            )
         if isinstance(body, LearnJobCreate) and body.init == "generalized":
             space = space_for(cmp.query_space, cmp.query_dim)
             if not learned_examples(database, robot=cmp.robot, space=space, exclude_id=cmp.id):
@@ -111,6 +130,21 @@ def create_job(
     session.commit()  # the runner reads it from another connection
     _submit(request, session, record)
     return _accepted(response, record.id, "queued")
+
+
+def _check_start(robot: Robot, cmp_id: int, dmp: Dmp) -> None:
+    """Refuse to learn a movement that starts away from home: it could never converge."""
+    home = robot.home_ee_position_m()
+    gap = start_gap_m(home, dmp)
+    if gap > MAX_START_GAP_M:
+        where = ", ".join(f"{v:.4f}" for v in home)
+        raise InvalidInputError(
+            "cmp_id",
+            f"cmp {cmp_id}'s movement starts {gap * 1e3:.1f} mm from {robot.name}'s home end "
+            f"effector ({where}) m; every execution starts at home, so its error cannot fall "
+            f"below that gap: store a demonstration that starts within "
+            f"{MAX_START_GAP_M * 1e3:g} mm of it",
+        )
 
 
 def _accepted(response: Response, job_id: int, status: JobStatusName) -> JobAccepted:

@@ -21,9 +21,11 @@ EngineName = Annotated[
 PresetName = Annotated[
     Literal["default", "paper"],
     Field(
-        description="Learning settings: lambda = 0.995, P_0 = 1, beta_t / alpha_t = 0.5 s "
-        "and alpha_t = r K_p with the robot's rate r (the paper's values; 'default' is "
-        "'paper'). alpha_t, beta_t, lambda and p0 override single values."
+        description="Learning settings. paper: the paper's lambda = 0.995, P_0 = 1 and "
+        "beta_t / alpha_t = 0.5 s, with alpha_t = r K_p for the robot's rate r. default "
+        "(when omitted): the same method and values except lambda = 0.999 per 1 ms step and "
+        "its own r; a job's params record the values used. alpha_t, beta_t, lambda and p0 "
+        "override single values."
     ),
 ]
 AlphaT = Annotated[float | None, Field(ge=0, le=1e7, description="alpha_t of eq. 13 [N/m]")]

@@ -98,6 +98,43 @@ KNOWN_SPACES: Mapping[tuple[str, int], QuerySpace] = {
 }
 
 
+#: Metadata key of the end-effector payload a CMP runs with [kg], for spaces without a
+#: ``payload_kg`` dimension (expand jobs record it in every CMP they store).
+PAYLOAD_KEY = "payload_kg"
+#: The heaviest payload a query or a CMP may name [kg]: beyond what either arm can lift, so a
+#: bound on nonsense, not on strong robots.
+MAX_PAYLOAD_KG = 50.0
+
+
+def payload_kg(space: QuerySpace, c: ArrayLike, metadata: Mapping[str, Any]) -> float:
+    """The payload a CMP of ``space`` with query ``c`` runs with [kg]: the query's
+    ``payload_kg`` dimension where the space has one, else ``metadata["payload_kg"]``, else 0.
+    Raises InvalidInputError naming ``query`` or ``metadata.payload_kg`` unless it is a finite
+    number in [0, MAX_PAYLOAD_KG]."""
+    if PAYLOAD_KEY in space.dims:
+        field, value = "query", np.asarray(c, dtype=np.float64)[space.dims.index(PAYLOAD_KEY)]
+    else:
+        field, value = f"metadata.{PAYLOAD_KEY}", metadata.get(PAYLOAD_KEY, 0.0)
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
+        raise InvalidInputError(field, f"a payload must be a number [kg], got {value!r}")
+    kg = float(value)
+    if not 0.0 <= kg <= MAX_PAYLOAD_KG:  # NaN fails this too
+        raise InvalidInputError(
+            field, f"payload must lie in [0, {MAX_PAYLOAD_KG:g}] kg, got {kg:g}"
+        )
+    return kg
+
+
+def check_known_dimension(name: str, dim: int, field: str = "query") -> None:
+    """Raise if ``name`` is a known space's name and no known space of it has ``dim``
+    dimensions (``goal_duration_payload`` with a 2-D query would start a space of its own
+    whose dimensions are c0, c1 and lock the name to it)."""
+    shapes = [space for (known, _), space in KNOWN_SPACES.items() if known == name]
+    if shapes and all(space.n_dims != dim for space in shapes):
+        expected = " or ".join(f"{space.n_dims} ({', '.join(space.dims)})" for space in shapes)
+        raise InvalidInputError(field, f"query space {name!r} has {expected} dimensions, got {dim}")
+
+
 def space_for(name: str, dim: int) -> QuerySpace:
     """The space of a stored (name, dimension): a known one, else dimensions c0, c1, ..."""
     known = KNOWN_SPACES.get((name, dim))

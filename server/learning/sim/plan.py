@@ -108,3 +108,15 @@ class ExecutionPlan:
     def feedforward_nm(self, tp: TorquePrimitive) -> FloatArray:
         """tau_f(s(t_k)) per step (eq. 8). Shape (L, M)."""
         return self.psi_normalized @ tp.w.T
+
+
+#: How far a DMP may start from the robot's home end effector and still be learned [m].
+#: Every execution starts at rest in the home posture, so the gap is an error at t = 0 that
+#: no TP can remove; measured on a 1 s coman_arm reach: 2 mm converged in 7 executions,
+#: 4 mm never (15 executions, 1.75 mm mean error for e_c's 1 mm).
+MAX_START_GAP_M = 2e-3
+
+
+def start_gap_m(home_ee_m: FloatArray, dmp: Dmp) -> float:
+    """Distance from the home end-effector position (base frame) to the DMP's start [m]."""
+    return float(math.dist(home_ee_m, dmp.y0))
