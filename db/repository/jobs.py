@@ -147,6 +147,16 @@ def count_iterations(session: Session, *, job_id: int) -> int:
     return int(session.scalar(statement) or 0)
 
 
+def query_iteration_counts(session: Session, *, job_id: int) -> dict[int, int]:
+    """Rows of ``job_id`` per query index (only queries with rows)."""
+    statement = (
+        select(JobIterationRecord.query_index, func.count())
+        .where(JobIterationRecord.job_id == job_id)
+        .group_by(JobIterationRecord.query_index)
+    )
+    return {int(index): int(count) for index, count in session.execute(statement)}
+
+
 def iteration_counts(session: Session, *, job_ids: Sequence[int]) -> dict[int, int]:
     """Rows of each job, in one grouped query (a poll of many jobs: not one per job)."""
     counts = dict.fromkeys(job_ids, 0)

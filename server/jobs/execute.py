@@ -151,7 +151,8 @@ def _learn_job(
     learning = job_learning_params(robot, params)
     plan = ExecutionPlan(cmp.dmp, robot.timestep_s, n_basis=cmp.tp.n_basis if cmp.tp else 30)
     init = params.get("init", "zero")
-    tp0 = last_tps(db, job_id).get(0) if params.get("resume") else None
+    persisted = last_tps(db, job_id).get(0) if params.get("resume") else None
+    tp0 = None if persisted is None else persisted.tp
     # Resumed: the persisted TP is checked first, as a warm start is. The RLS covariance P
     # died with the worker, and a learning execution with a fresh P_0 from a nearly learned
     # TP could run away (a 40 s reach killed during its check diverged on takeover); when

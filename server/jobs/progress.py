@@ -10,7 +10,7 @@ import numpy as np
 
 from db.engine import Database
 from db.iteration import IterationMetrics, IterationTrajectory
-from db.repository.jobs import add_iteration, count_iterations, is_cancel_requested
+from db.repository.jobs import add_iteration, is_cancel_requested, query_iteration_counts
 from server.learning.learner import IterationLog
 from server.learning.sim.plan import ExecutionPlan
 
@@ -33,12 +33,16 @@ class Progress:
     job_id: int
     should_abort: Callable[[], bool] = field(default=lambda: False)
     iteration: int = 0
+    #: Executions already persisted per query (a resumed job): its rows' query_iteration
+    #: goes on from there, so (query, query_iteration) stays unique.
+    done_per_query: dict[int, int] = field(default_factory=dict)
 
     @classmethod
     def resume(cls, database: Database, job_id: int, should_abort: Callable[[], bool]) -> Progress:
         with database.read() as session:
-            done = count_iterations(session, job_id=job_id)
-        return cls(database, job_id, should_abort, iteration=done)
+            per_query = query_iteration_counts(session, job_id=job_id)
+        done = sum(per_query.values())
+        return cls(database, job_id, should_abort, iteration=done, done_per_query=per_query)
 
     def record(self, query_index: int, plan: ExecutionPlan, log: IterationLog) -> None:
         index = np.searchsorted(plan.times_s, log.times_s)
@@ -57,7 +61,7 @@ class Progress:
                 job_id=self.job_id,
                 iteration=self.iteration,
                 query_index=query_index,
-                query_iteration=log.index,
+                query_iteration=self.done_per_query.get(query_index, 0) + log.index,
                 metrics=IterationMetrics.from_log(log),
                 tp_w=tp.w.tolist(),
                 trajectory=trajectory.to_dict(),

@@ -10,7 +10,7 @@ round, resumed) goes on from its last persisted TP instead.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -54,6 +54,8 @@ class QueryOutcome:
     result: LearningResult
     n_examples: int
     provenance: Provenance
+    #: What a run interrupted before had done for it (a resumed query), counted in.
+    before: Persisted | None = None
 
     @property
     def tp(self) -> TorquePrimitive | None:
@@ -61,10 +63,13 @@ class QueryOutcome:
 
     def summary(self) -> dict[str, Any]:
         """The ``query_results`` fields every outcome has."""
+        executions, learning = (
+            (0, 0) if self.before is None else (self.before.executions, self.before.learning)
+        )
         return {
             "index": self.query.index,
-            "iterations": self.result.iterations,
-            "executions": self.result.executions,
+            "iterations": self.result.iterations + learning,
+            "executions": self.result.executions + executions,
             "initial_mean_error_m": self.result.trace[0].mean_error_m,
             "final_mean_error_m": self.result.final.mean_error_m,
         }
@@ -96,19 +101,32 @@ class EngineByPayload:
         self.close()
 
 
-def last_tps(db: Database, job_id: int, *, first_query: int = 0) -> dict[int, TorquePrimitive]:
-    """Per query index >= ``first_query``: the TP its last persisted iteration left (resume)."""
+@dataclass(frozen=True)
+class Persisted:
+    """What an interrupted run left of one query: the TP its last persisted execution left,
+    and how many executions (learning ones among them) it had made."""
+
+    tp: TorquePrimitive
+    executions: int
+    learning: int
+
+
+def last_tps(db: Database, job_id: int, *, first_query: int = 0) -> dict[int, Persisted]:
+    """Per query index >= ``first_query`` with persisted executions: where it was (resume)."""
     with db.read() as session:
-        last = {r.query_index: r for r in list_iterations(session, job_id=job_id)}
-    tps = {}
-    for index, row in last.items():
-        if index < first_query or row.tp_w is None or row.trajectory is None:
+        rows = [r for r in list_iterations(session, job_id=job_id) if r.query_index >= first_query]
+    found: dict[int, Persisted] = {}
+    counts: dict[int, tuple[int, int]] = {}
+    for row in rows:  # in execution order: the last row of a query wins
+        if row.trajectory is None:
             continue
         traj = IterationTrajectory.from_dict(row.trajectory)
-        tps[index] = TorquePrimitive(
-            w=np.array(row.tp_w), tau_s=traj.tp_tau_s, alpha_s=traj.tp_alpha_s
-        )
-    return tps
+        done, learning = counts.get(row.query_index, (0, 0))
+        counts[row.query_index] = (done + 1, learning + int(traj.learned))
+        if row.tp_w is not None:
+            tp = TorquePrimitive(w=np.array(row.tp_w), tau_s=traj.tp_tau_s, alpha_s=traj.tp_alpha_s)
+            found[row.query_index] = Persisted(tp, *counts[row.query_index])
+    return {i: replace(p, executions=counts[i][0], learning=counts[i][1]) for i, p in found.items()}
 
 
 def run_round(
@@ -116,7 +134,7 @@ def run_round(
     space: QuerySpace,
     members: list[RoundQuery],
     snapshot: list[Cmp],
-    resumed: dict[int, TorquePrimitive],
+    resumed: dict[int, Persisted],
     progress: Progress,
 ) -> list[QueryOutcome]:
     """Learn ``members`` (one round) from ``snapshot``; outcomes in query order.
@@ -136,7 +154,7 @@ def run_round(
 
     again = [q for q in members if q.index in resumed]
     if again:
-        tps = [q.plan.retime(resumed[q.index]) for q in again]
+        tps = [q.plan.retime(resumed[q.index].tp) for q in again]
         # checked first, as a resumed learn job (server.jobs.execute): P died with the worker
         results = learn(
             engine,
@@ -148,7 +166,9 @@ def run_round(
         )
         provenance = Provenance.LEARNED_FROM_GENERALIZED if snapshot else Provenance.ZERO
         for q, result in zip(again, results, strict=True):
-            outcomes[q.index] = QueryOutcome(q, result, len(snapshot), provenance)
+            outcomes[q.index] = QueryOutcome(
+                q, result, len(snapshot), provenance, before=resumed[q.index]
+            )
     fresh = [q for q in members if q.index not in resumed]
     if fresh:
         starts = generalized_starts(snapshot, space, [q.c for q in fresh])

@@ -140,3 +140,8 @@ def test_resume_goes_on_from_the_persisted_results_and_tps(
     last = [row for row in rows_before if row.query_index == 3][-1]
     first = next(row for row in resumed if row.query_index == 3)
     np.testing.assert_array_equal(first.trajectory["tp_executed_w"], last.tp_w)  # type: ignore[index]
+    # Every execution of a resumed query counts in its results, and its rows number on
+    # (they restarted at 0 after a takeover: duplicates, and executions 2 for 4 rows).
+    for r in results:
+        mine = [row.query_iteration for row in rows if row.query_index == r["index"]]
+        assert mine == list(range(len(mine))) and len(mine) == r["executions"], r
