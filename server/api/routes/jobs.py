@@ -9,10 +9,12 @@ from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 from sqlalchemy.orm import Session
 
-from db.models import JobIterationRecord, JobRecord, JobStatus
+from db.engine import Database
+from db.models import CmpRecord, JobIterationRecord, JobRecord, JobStatus
 from db.repository import jobs as repo
 from db.repository.cmp_queries import get_cmp
 from server.api.auth import WRITE_ACCESS
+from server.api.catalog import RobotCatalog
 from server.api.deps import (
     CatalogDep,
     DatabaseDep,
@@ -23,6 +25,7 @@ from server.api.deps import (
 from server.api.events import EVENTS_RESPONSE, job_events
 from server.api.schemas.common import RowId, RowOffset, problem_responses
 from server.api.schemas.jobs import (
+    EvaluateJobCreate,
     ExpandJobCreate,
     JobAccepted,
     JobCreate,
@@ -104,32 +107,42 @@ def create_job(
     else:
         cmp = get_cmp(session, cmp_id=body.cmp_id)
         params["robot"] = cmp.robot
-        dmp = Dmp.from_dict(cmp.dmp)
-        if dmp.tau_s > MAX_JOB_MOVEMENT_S:  # memory and time grow with it: 120 s took 384 MB
-            raise InvalidInputError(
-                "cmp_id",
-                f"cmp {cmp.id}'s movement lasts {dmp.tau_s:.4g} s; a job runs movements of at "
-                f"most {MAX_JOB_MOVEMENT_S:g} s",
-            )
-        if isinstance(body, LearnJobCreate):
-            _check_start(catalog.registry.load_robot(cmp.robot), cmp.id, dmp)
-        if isinstance(body, LearnJobCreate) and body.init == "current" and cmp.tp is None:
-            raise HTTPException(
-                409,
-                f"cmp {cmp.id} has no TP to start from: use init 'zero' or 'generalized'",
-            )
-        if isinstance(body, LearnJobCreate) and body.init == "generalized":
-            space = space_for(cmp.query_space, cmp.query_dim)
-            if not learned_examples(database, robot=cmp.robot, space=space, exclude_id=cmp.id):
-                raise HTTPException(
-                    409,
-                    f"no learned CMPs of robot {cmp.robot!r} in query "
-                    f"space {cmp.query_space!r} to generalize from",
-                )
+        _check_cmp_job(body, cmp, catalog, database)
     record = repo.create_job(session, type=body.type, params=params)
     session.commit()  # the runner reads it from another connection
     _submit(request, session, record)
     return _accepted(response, record.id, "queued")
+
+
+def _check_cmp_job(
+    body: LearnJobCreate | EvaluateJobCreate,
+    cmp: CmpRecord,
+    catalog: RobotCatalog,
+    database: Database,
+) -> None:
+    """Refuse now, not when it runs, a learn or evaluate job its CMP cannot give."""
+    dmp = Dmp.from_dict(cmp.dmp)
+    if dmp.tau_s > MAX_JOB_MOVEMENT_S:  # memory and time grow with it: 120 s took 384 MB
+        raise InvalidInputError(
+            "cmp_id",
+            f"cmp {cmp.id}'s movement lasts {dmp.tau_s:.4g} s; a job runs movements of at "
+            f"most {MAX_JOB_MOVEMENT_S:g} s",
+        )
+    if isinstance(body, LearnJobCreate):
+        _check_start(catalog.registry.load_robot(cmp.robot), cmp.id, dmp)
+    if isinstance(body, LearnJobCreate) and body.init == "current" and cmp.tp is None:
+        raise HTTPException(
+            409,
+            f"cmp {cmp.id} has no TP to start from: use init 'zero' or 'generalized'",
+        )
+    if isinstance(body, LearnJobCreate) and body.init == "generalized":
+        space = space_for(cmp.query_space, cmp.query_dim)
+        if not learned_examples(database, robot=cmp.robot, space=space, exclude_id=cmp.id):
+            raise HTTPException(
+                409,
+                f"no learned CMPs of robot {cmp.robot!r} in query "
+                f"space {cmp.query_space!r} to generalize from",
+            )
 
 
 def _check_start(robot: Robot, cmp_id: int, dmp: Dmp) -> None:
