@@ -31,7 +31,7 @@ T = TypeVar("T")
 KEY_COOKIE = "cmpdb_key"
 _SAFE_METHODS = frozenset({"GET", "HEAD"})
 #: In the OpenAPI as the "HTTPBearer" security scheme; errors are ours, not its own.
-_bearer = HTTPBearer(auto_error=False, description="An API key from `cmpdb keys create`.")
+bearer = HTTPBearer(auto_error=False, description="An API key from `cmpdb keys create`.")
 
 
 class NotAuthenticated(HTTPException):
@@ -82,7 +82,7 @@ async def _shared(connection: HTTPConnection, key: Hashable, call: Callable[[], 
 
 async def get_principal(
     request: Request,
-    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)],
 ) -> Principal:
     key = credentials.credentials if credentials is not None else None
     if key is None and request.method in _SAFE_METHODS:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import json
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import Any
 
 from fastapi import Request
@@ -71,8 +71,15 @@ def _event(kind: str, cursor: tuple[int, int], data: dict[str, Any]) -> ServerSe
 
 
 async def job_events(
-    database: Database, job_id: int, *, last_event_id: str | None, request: Request
+    database: Database,
+    job_id: int,
+    *,
+    last_event_id: str | None,
+    request: Request,
+    still_allowed: Callable[[], Awaitable[bool]] | None = None,
 ) -> AsyncIterator[ServerSentEvent]:
+    """The job's events until it finishes or the client leaves; ``still_allowed`` is asked
+    before each poll, and the stream ends when it says no (its key was revoked)."""
     sent_iterations, sent_statuses = _cursor(last_event_id)
     while True:
         history, rows = await run_in_threadpool(_snapshot, database, job_id, sent_iterations - 1)
@@ -93,5 +100,7 @@ async def job_events(
         if history and JobStatus(history[-1]) in FINISHED_JOB_STATUSES and not pending:
             return
         if await request.is_disconnected():
+            return
+        if still_allowed is not None and not await still_allowed():
             return
         await asyncio.sleep(POLL_S)

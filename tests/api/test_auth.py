@@ -222,3 +222,39 @@ def test_real_hash_parameters() -> None:
     assert stored.startswith("$argon2id$") and key not in stored
     assert "m=65536,t=3" in stored  # pwdlib's recommended cost: 64 MiB, 3 passes
     assert len(key) == len("cmpdb_") + 43  # 256 random bits, url-safe base64
+
+
+def test_a_revoked_key_ends_its_open_event_stream(keyed, monkeypatch) -> None:
+    """An open stream kept sending for 38 s after its key was revoked on the same server."""
+    import threading
+    import time
+
+    import fastapi.routing
+
+    monkeypatch.setattr(fastapi.routing, "_PING_INTERVAL", 0.2)  # a line at least every 0.2 s
+    client, keys = keyed
+    admin, reader = _bearer(keys[Role.ADMIN]), _bearer(keys[Role.READER])
+    cmp_id = client.post("/api/v1/cmps", json=cmp_create_body(), headers=admin).json()["id"]
+    job = client.post("/api/v1/jobs", json={"type": "learn", "cmp_id": cmp_id}, headers=admin)
+    job_id = job.json()["id"]  # nothing runs it: the stream would stay open for ever
+    listed = client.get("/api/v1/keys", headers=admin).json()["data"]
+    reader_id = next(k["id"] for k in listed if k["role"] == "reader")
+    revoked_at: list[float] = []
+
+    def revoke() -> None:
+        time.sleep(0.5)
+        assert client.delete(f"/api/v1/keys/{reader_id}", headers=admin).status_code == 204
+        revoked_at.append(time.monotonic())
+
+    thread = threading.Thread(target=revoke)
+    lines: list[str] = []
+    with client.stream("GET", f"/api/v1/jobs/{job_id}/events", headers=reader) as stream:
+        thread.start()
+        for line in stream.iter_lines():  # ends when the server ends the stream
+            lines.append(line)
+            if revoked_at and time.monotonic() - revoked_at[0] > 5.0:
+                break  # still open 5 s after: the assertion below fails (no hang)
+    ended_at = time.monotonic()
+    thread.join()
+    assert 'data: {"status": "queued"}' in lines
+    assert revoked_at and ended_at - revoked_at[0] < 2.0  # s: within a few 0.2 s polls

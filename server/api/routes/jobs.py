@@ -13,7 +13,7 @@ from db.engine import Database
 from db.models import CmpRecord, JobIterationRecord, JobRecord, JobStatus
 from db.repository import jobs as repo
 from db.repository.cmp_queries import get_cmp
-from server.api.auth import WRITE_ACCESS
+from server.api.auth import WRITE_ACCESS, bearer, get_principal
 from server.api.catalog import RobotCatalog
 from server.api.deps import (
     CatalogDep,
@@ -295,7 +295,21 @@ async def stream_events(
     to resume. A finished job's stream replays its history and ends.
     """
     last = request.headers.get("last-event-id")
+
+    async def still_allowed() -> bool:
+        # The key that opened the stream, asked again (a dict lookup for 10 s, and at once
+        # refused on this server after its revocation): a stream is not a pass for life.
+        try:
+            await get_principal(request, await bearer(request))
+        except HTTPException:
+            return False
+        return True
+
     async for event in job_events(
-        request.app.state.db, job_id, last_event_id=last, request=request
+        request.app.state.db,
+        job_id,
+        last_event_id=last,
+        request=request,
+        still_allowed=still_allowed,
     ):
         yield event
