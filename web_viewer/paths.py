@@ -33,8 +33,10 @@ DOT_M = 0.003
 DOT_PX = 8.0
 #: Spacing of the desired path's dots [m]: 3x their size, so they read as dotted, not a line.
 DOT_SPACING_M = 3.0 * DOT_M
-#: Contact markers [m]: larger than the path lines, so an impact reads at a glance.
-CONTACT_M = 0.012
+#: Contact markers [m]: larger than the path lines, so an impact reads at a glance, and
+#: wider than the 27 mm face of the shipped hammer, which rests on its marker after the
+#: strike (at 12 mm the replay hid it for the hold, and a screenshot could miss it).
+CONTACT_M = 0.035
 
 
 def segments(path_m: FloatArray) -> FloatArray:

@@ -134,8 +134,8 @@ def test_browser_shows_a_hammer_job_with_its_contact_force(service: Service):  #
             chart_boxes = page.evaluate(CHART_BOXES)
             SCREENSHOT_HAMMER.parent.mkdir(parents=True, exist_ok=True)
             ending_color = BLACK if ending == "/paths/learned" else PURPLE
-            rgb = screenshot_scene(
-                page, SCREENSHOT_HAMMER, box, blue=False,
+            rgb = screenshot_scene(  # the robot replays its motion: more tries than a reach
+                page, SCREENSHOT_HAMMER, box, blue=False, timeout_s=20.0,
                 shows=lambda rgb: (
                     color_mask(rgb, RED, 60).sum() > 30
                     and color_mask(rgb, ending_color, 40).sum() > 100
