@@ -22,7 +22,13 @@ from server import logs
 from server.jobs.examples import learned_examples, regressing_with
 from server.jobs.gains import gains_record
 from server.jobs.progress import JobCancelledError, Progress
-from server.jobs.rounds import EngineByPayload, QueryOutcome, RoundQuery, last_tps, run_round
+from server.jobs.rounds import (
+    EngineByPayload,
+    QueryOutcome,
+    RoundQuery,
+    persisted_queries,
+    run_round,
+)
 from server.jobs.spaces import default_expand_space, movement_for
 from server.learning.cmp import Cmp
 from server.learning.errors import CmpError
@@ -151,7 +157,7 @@ def _learn_job(
     learning = job_learning_params(robot, params)
     plan = ExecutionPlan(cmp.dmp, robot.timestep_s, n_basis=cmp.tp.n_basis if cmp.tp else 30)
     init = params.get("init", "zero")
-    persisted = last_tps(db, job_id).get(0) if params.get("resume") else None
+    persisted = persisted_queries(db, job_id).get(0) if params.get("resume") else None
     tp0 = None if persisted is None else persisted.tp
     # Resumed: the persisted TP is checked first, as a warm start is. The RLS covariance P
     # died with the worker, and a learning execution with a fresh P_0 from a nearly learned
@@ -258,7 +264,7 @@ def _expand_job(
         # Resume goes on after the last finished query (jobs from before query_results
         # had only result_cmp_ids, and stopped at the first failure).
         done = len(job.query_results) if job.query_results else len(job.result_cmp_ids)
-    resumed = last_tps(db, job_id, first_query=done) if params.get("resume") else {}
+    resumed = persisted_queries(db, job_id, first_query=done) if params.get("resume") else {}
 
     def query(index: int) -> RoundQuery:
         dmp, payload = movement_for(robot, space, queries[index])

@@ -10,7 +10,7 @@ round, resumed) goes on from its last persisted TP instead.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -111,22 +111,24 @@ class Persisted:
     learning: int
 
 
-def last_tps(db: Database, job_id: int, *, first_query: int = 0) -> dict[int, Persisted]:
+def persisted_queries(db: Database, job_id: int, *, first_query: int = 0) -> dict[int, Persisted]:
     """Per query index >= ``first_query`` with persisted executions: where it was (resume)."""
     with db.read() as session:
         rows = [r for r in list_iterations(session, job_id=job_id) if r.query_index >= first_query]
-    found: dict[int, Persisted] = {}
-    counts: dict[int, tuple[int, int]] = {}
-    for row in rows:  # in execution order: the last row of a query wins
+    counts: dict[int, list[int]] = {}  # per query: [executions, learning ones]
+    tps: dict[int, TorquePrimitive] = {}
+    for row in rows:  # in execution order: the last TP of a query wins
         if row.trajectory is None:
             continue
         traj = IterationTrajectory.from_dict(row.trajectory)
-        done, learning = counts.get(row.query_index, (0, 0))
-        counts[row.query_index] = (done + 1, learning + int(traj.learned))
+        count = counts.setdefault(row.query_index, [0, 0])
+        count[0] += 1
+        count[1] += int(traj.learned)
         if row.tp_w is not None:
-            tp = TorquePrimitive(w=np.array(row.tp_w), tau_s=traj.tp_tau_s, alpha_s=traj.tp_alpha_s)
-            found[row.query_index] = Persisted(tp, *counts[row.query_index])
-    return {i: replace(p, executions=counts[i][0], learning=counts[i][1]) for i, p in found.items()}
+            tps[row.query_index] = TorquePrimitive(
+                w=np.array(row.tp_w), tau_s=traj.tp_tau_s, alpha_s=traj.tp_alpha_s
+            )
+    return {i: Persisted(tp, *counts[i]) for i, tp in tps.items()}
 
 
 def run_round(
