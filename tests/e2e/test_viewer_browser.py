@@ -251,7 +251,7 @@ def test_browser_shows_a_job_of_the_running_service(service: Service):
             learned_nodes = set(scene.under("/paths/"))
             seen_s = time.monotonic() - started
             # one round trip each: swiftshader starves the renderer, so every call is slow
-            page.wait_for_function(GUI_SHOWS_JOB, arg=str(job_id), polling=200, timeout=20_000)
+            page.wait_for_function(GUI_SHOWS_JOB, arg=str(job_id), polling=200, timeout=45_000)
             charts, box = page.evaluate(CHARTS_AND_SCENE_BOX)
             SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
             learned_rgb = screenshot_scene(page, SCREENSHOT, box, blue=False)

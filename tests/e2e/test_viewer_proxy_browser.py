@@ -128,7 +128,9 @@ def test_browser_opens_the_view_through_the_proxy_with_a_reader_key(keyed_servic
             cookies = {c["name"]: c for c in context.cookies()}
             finished = wait_for_job(api, job_id)
             wait_until(page, lambda: "/paths/learned" in scene.nodes, 10.0, "the learned path")
-            page.wait_for_function(GUI_SHOWS_JOB, arg=str(job_id), polling=200, timeout=20_000)
+            page.wait_for_function(
+                GUI_SHOWS_JOB, arg=str(job_id), polling=200, timeout=45_000
+            )  # the status line after the job ends: slow on a loaded 2-core host (20 s missed once)
             _, box = page.evaluate(CHARTS_AND_SCENE_BOX)
             SCREENSHOT_PROXIED.parent.mkdir(parents=True, exist_ok=True)
             rgb = screenshot_scene(page, SCREENSHOT_PROXIED, box, blue=False)

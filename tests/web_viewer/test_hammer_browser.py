@@ -129,7 +129,7 @@ def test_browser_shows_a_hammer_job_with_its_contact_force(service: Service):  #
             )
             nodes = set(scene.under("/paths/"))
             status = [str(job_id), finished["status"]]
-            page.wait_for_function(GUI_SHOWS_HAMMER_JOB, arg=status, polling=200, timeout=20_000)
+            page.wait_for_function(GUI_SHOWS_HAMMER_JOB, arg=status, polling=200, timeout=45_000)
             charts, box = page.evaluate(CHARTS_AND_SCENE_BOX)
             chart_boxes = page.evaluate(CHART_BOXES)
             SCREENSHOT_HAMMER.parent.mkdir(parents=True, exist_ok=True)
