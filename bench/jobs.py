@@ -146,7 +146,7 @@ def _epoch_s(stamp: str) -> float:
 
 
 def _create_cmp(client: httpx.Client) -> int:
-    from server.learning.protocols.setup import min_jerk_demo
+    from server.learning.demos import min_jerk_demo
     from server.learning.robots import load_robot
 
     home = load_robot("coman_arm").home_ee_position_m()

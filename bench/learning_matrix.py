@@ -1,9 +1,9 @@
 """The learning matrix on both robots: does the default learning converge on the movements
-users bring (server/learning/protocols/matrix.py), and in how many executions?
+users bring (server/experiments/matrix.py), and in how many executions?
 
 Every movement is learned from a zero TP with the robot's defaults (exact engine, e_c = 1 mm
 mean error, at most 15 executions, the check of the converged TP included). A movement counts
-only where it is reachable (joint-limited IK along its path, protocols/reachability.py).
+only where it is reachable (joint-limited IK along its path, experiments/reachability.py).
 
 Keys: ``learning_matrix_converged`` (fraction of reachable movements that met e_c within 15
 executions), ``learning_matrix_diverged`` (fraction that stopped as diverged),
@@ -20,8 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from server.learning.protocols.matrix import run_matrix
-from server.learning.protocols.reachability import reachable
+from server.experiments.matrix import run_matrix
+from server.experiments.reachability import reachable
 from server.learning.robots import load_robot
 from server.learning.sim.plan import ExecutionPlan
 

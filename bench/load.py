@@ -89,7 +89,7 @@ def _executions(base: str, job_id: int) -> int:
 
 
 def _start_job(base: str) -> int:
-    from server.learning.protocols.setup import min_jerk_demo
+    from server.learning.demos import min_jerk_demo
     from server.learning.robots import load_robot
 
     home = load_robot("coman_arm").home_ee_position_m()

@@ -22,17 +22,19 @@ from collections.abc import Callable
 import mujoco
 import numpy as np
 
-from server.learning.protocols.setup import make_engine, plans_for, reach_dmp, reach_offsets_m
+from server.experiments.reach import reach_offsets_m
+from server.learning.demos import reach_dmp
 from server.learning.rls import RecursiveRegression
 from server.learning.robots import load_robot
-from server.learning.sim.engine import ExactEngine
-from server.learning.sim.plan import ExecutionPlan
+from server.learning.sim.engine import PerStepEngine
+from server.learning.sim.factory import make_engine
+from server.learning.sim.plan import ExecutionPlan, plans_for
 
 REPEATS = 25
 BATCHES = (1, 8, 32)
 
 
-def _learning_run(engine: ExactEngine, plans: list[ExecutionPlan]) -> Callable[[], object]:
+def _learning_run(engine: PerStepEngine, plans: list[ExecutionPlan]) -> Callable[[], object]:
     M = engine.plant.n_joints
 
     def run() -> object:

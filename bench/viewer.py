@@ -40,9 +40,12 @@ import time
 from bench import viewer_process
 from bench.service import free_port
 from bench.viewer_process import drain
+from server.experiments.reach import reach_offsets_m
+from server.learning.demos import reach_dmp
 from server.learning.learner import LearningConfig, learn
-from server.learning.protocols.setup import make_engine, plans_for, reach_dmp, reach_offsets_m
 from server.learning.robots import load_robot
+from server.learning.sim.factory import make_engine
+from server.learning.sim.plan import plans_for
 from web_viewer import InMemoryProvider, IterationFrame, JobSummary, LiveView
 
 INPROCESS_ROUNDS = 3

@@ -176,8 +176,9 @@ def _create_cmps(database_url: str) -> list[int]:
     from db.models import Provenance
     from db.repository.cmps import create_cmp
     from db.repository.robots import ensure_robot
+    from server.experiments.reach import reach_offsets_m
     from server.learning.cmp import Cmp
-    from server.learning.protocols.setup import reach_dmp, reach_offsets_m
+    from server.learning.demos import reach_dmp
     from server.learning.robots import load_robot
 
     robot = load_robot("coman_arm")

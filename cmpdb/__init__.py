@@ -29,12 +29,13 @@ if TYPE_CHECKING:
         StatusEvent,
     )
     from server.learning.cmp import Cmp
+    from server.learning.demos import min_jerk_demo, reach_dmp
     from server.learning.dmp import Dmp
     from server.learning.errors import CmpError, InvalidInputError
     from server.learning.learner import IterationLog, LearningConfig, LearningResult, learn
-    from server.learning.protocols.setup import make_engine, min_jerk_demo, plans_for, reach_dmp
     from server.learning.robots import Robot, list_robots, load_robot
-    from server.learning.sim.plan import ExecutionPlan
+    from server.learning.sim.factory import make_engine
+    from server.learning.sim.plan import ExecutionPlan, plans_for
     from server.learning.tp import TorquePrimitive
 
 #: Public name -> the module that defines it.
@@ -53,10 +54,10 @@ _SOURCES = {
     "LearningConfig": "server.learning.learner",
     "LearningResult": "server.learning.learner",
     "learn": "server.learning.learner",
-    "make_engine": "server.learning.protocols.setup",
-    "min_jerk_demo": "server.learning.protocols.setup",
-    "plans_for": "server.learning.protocols.setup",
-    "reach_dmp": "server.learning.protocols.setup",
+    "make_engine": "server.learning.sim.factory",
+    "min_jerk_demo": "server.learning.demos",
+    "plans_for": "server.learning.sim.plan",
+    "reach_dmp": "server.learning.demos",
     "Robot": "server.learning.robots",
     "list_robots": "server.learning.robots",
     "load_robot": "server.learning.robots",

@@ -60,9 +60,11 @@ def learn_command(
 ) -> None:
     """Learn the TP of one minimum-jerk reach under low-gain impedance control."""
     # Imported here: `cmpdb --help` must not load MuJoCo.
+    from server.learning.demos import reach_dmp
     from server.learning.learner import LearningConfig, learn
-    from server.learning.protocols.setup import make_engine, plans_for, reach_dmp
     from server.learning.robots import load_robot
+    from server.learning.sim.factory import make_engine
+    from server.learning.sim.plan import plans_for
 
     arm = load_robot(robot)
     plans = plans_for(arm, [reach_dmp(arm, np.array(offset), duration)])
@@ -102,7 +104,7 @@ def reproduce_reach(
     engine: EngineOpt = "exact",
 ) -> None:
     """Experiment 1: 8 reaches on a 14 cm circle learned from zero (Fig. 2, Fig. 3)."""
-    from server.learning.protocols.reach import run_reach
+    from server.experiments.reach import run_reach
     from server.learning.robots import load_robot
     from server.reports.reach import write_reach
 
@@ -135,7 +137,7 @@ def reproduce_expand(
     robot: Annotated[str, typer.Option(help="Robot of the registry.")] = "coman_arm",
 ) -> None:
     """Experiment 2: the 8 reaches learned from zero vs. with GPR (Fig. 4, Fig. 5)."""
-    from server.learning.protocols.expand import run_expand
+    from server.experiments.expand import run_expand
     from server.learning.robots import load_robot
     from server.reports.expand import write_expand
 
@@ -169,7 +171,7 @@ def reproduce_beyond(
     """Beyond the paper: active expansion, and generalization over duration and payload."""
     import json
 
-    from server.learning.protocols.beyond import beyond_to_dict, run_active, run_duration_payload
+    from server.experiments.beyond import beyond_to_dict, run_active, run_duration_payload
     from server.learning.robots import load_robot
 
     arm = load_robot(robot)
@@ -201,7 +203,7 @@ def reproduce_hammer(
     engine: EngineOpt = "exact",
 ) -> None:
     """Experiment 3: hammering (Fig. 6) and an unforeseen collision, CMP vs stiff."""
-    from server.learning.protocols.hammer import run_hammer
+    from server.experiments.hammer import run_hammer
     from server.learning.robots import load_robot
     from server.reports.hammer import write_hammer
 
@@ -243,7 +245,8 @@ def reproduce_all(
     engine: EngineOpt = "exact",
 ) -> None:
     """Experiments 1-3 on both robots, and the report beside the paper (Fig. 2-6)."""
-    from server.reports.all import ROBOTS, Event, run_all, write_all
+    from server.reports.model import ROBOTS, Event
+    from server.reports.suite import run_all, write_all
     from server.reports.versus import compare
 
     robots = tuple(robot) if robot else ROBOTS

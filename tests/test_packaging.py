@@ -40,6 +40,7 @@ NEEDS: dict[str, tuple[str, ...]] = {
     "server/extras.py": (),
     "server/cli_main.py": (),  # the console script: says what to install
     "server/learning/": (),
+    "server/experiments/": (),  # the paper's experiments: the core's imports only
     "server/": ("server",),
     "db/": ("server",),
     "db/__init__.py": (),

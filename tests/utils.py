@@ -8,7 +8,7 @@ from contextlib import contextmanager
 import numpy as np
 from numpy.typing import NDArray
 
-from server.learning.protocols.setup import min_jerk
+from server.learning.demos import min_jerk
 
 
 def assert_finite(*arrays: NDArray[np.float64]) -> None:
@@ -21,7 +21,9 @@ def simulate_reach(robot, gains, offset_m, *, duration_s: float = 1.0):
     exact engine. Returns a dict: ``errors_m`` Shape (n,) tracking error norms, ``tau_nm``
     Shape (n, M) applied torques, ``qpos`` Shape (n, nq), ``p_d`` and ``p`` Shape (n, 3) [m].
     """
-    from server.learning.protocols.setup import make_engine, plans_for, reach_dmp
+    from server.learning.demos import reach_dmp
+    from server.learning.sim.factory import make_engine
+    from server.learning.sim.plan import plans_for
 
     (plan,) = plans_for(robot, [reach_dmp(robot, np.asarray(offset_m, dtype=float), duration_s)])
     with make_engine(robot, gains=gains) as engine:
@@ -170,9 +172,11 @@ def learn_into_provider(
 
     The default reach is sideways: coman_arm's forearm lies along +x, so a +x reach runs
     inside the forearm, hidden from a camera. Returns the LearningResult."""
+    from server.learning.demos import reach_dmp
     from server.learning.learner import LearningConfig, learn
-    from server.learning.protocols.setup import make_engine, plans_for, reach_dmp
     from server.learning.robots import load_robot
+    from server.learning.sim.factory import make_engine
+    from server.learning.sim.plan import plans_for
     from web_viewer.provider import IterationFrame, JobSummary
 
     robot = load_robot(robot_name)

@@ -2,7 +2,7 @@
 and the learned CMPs of one space (the examples of eq. 15-16).
 
 ``learned_example`` is the one place a learned row becomes a GPR example; POST /generalize
-(through ``server.jobs.examples.LearnedSource``) and the jobs (``learned_examples``) use it.
+(through ``server.jobs.gpr_examples.LearnedSource``) and the jobs (``learned_examples``) use it.
 """
 
 from __future__ import annotations

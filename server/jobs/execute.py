@@ -19,8 +19,8 @@ from db.repository.jobs import add_query_result, claim_job, finish_job, get_job
 from db.repository.robots import ensure_robot
 from db.vocabulary import ExpandOutcome
 from server import logs
-from server.jobs.examples import learned_examples, regressing_with
 from server.jobs.gains import gains_record
+from server.jobs.gpr_examples import learned_examples, regressing_with
 from server.jobs.progress import JobCancelledError, Progress
 from server.jobs.rounds import (
     EngineByPayload,
@@ -36,10 +36,10 @@ from server.learning.expansion import rounds
 from server.learning.gpr.model import GprModel
 from server.learning.gpr.space import QuerySpace, payload_kg, space_for
 from server.learning.learner import IterationLog, LearningConfig, learn
-from server.learning.params import LearningParams
-from server.learning.protocols.setup import learning_params, make_engine
+from server.learning.params import LearningParams, learning_params
 from server.learning.robots import Robot, load_robot
-from server.learning.sim.engine import ExactEngine
+from server.learning.sim.engine import PerStepEngine
+from server.learning.sim.factory import make_engine
 from server.learning.sim.plan import ExecutionPlan
 
 log = logging.getLogger(__name__)
@@ -126,7 +126,7 @@ def _config(
     )
 
 
-def _engine(robot: Robot, learning: LearningParams, payload_kg: float = 0.0) -> ExactEngine:
+def _engine(robot: Robot, learning: LearningParams, payload_kg: float = 0.0) -> PerStepEngine:
     return make_engine(
         robot,
         learning.engine,

@@ -16,8 +16,7 @@ from dataclasses import asdict, fields
 from typing import Any
 
 from server.learning.errors import InvalidInputError
-from server.learning.params import LearningParams
-from server.learning.protocols.setup import ENGINES
+from server.learning.params import ENGINES, LearningParams
 from server.learning.robots.robot import ImpedanceGains
 
 IMPEDANCE_KEYS = tuple(f.name for f in fields(ImpedanceGains))

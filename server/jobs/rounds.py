@@ -24,7 +24,7 @@ from server.learning.cmp import Cmp
 from server.learning.expansion import generalized_starts, learn_round
 from server.learning.gpr.space import QuerySpace
 from server.learning.learner import IterationLog, LearningConfig, LearningResult, learn
-from server.learning.sim.engine import ExactEngine
+from server.learning.sim.engine import PerStepEngine
 from server.learning.sim.plan import ExecutionPlan
 from server.learning.tp import TorquePrimitive
 from server.learning.validation import FloatArray
@@ -78,12 +78,12 @@ class QueryOutcome:
 class EngineByPayload:
     """One open engine at a time, reopened when the payload changes. A context manager."""
 
-    def __init__(self, open_engine: Callable[[float], ExactEngine]) -> None:
+    def __init__(self, open_engine: Callable[[float], PerStepEngine]) -> None:
         self._open = open_engine
         self._payload_kg: float | None = None
-        self._engine: ExactEngine | None = None
+        self._engine: PerStepEngine | None = None
 
-    def __call__(self, payload_kg: float) -> ExactEngine:
+    def __call__(self, payload_kg: float) -> PerStepEngine:
         if self._engine is None or payload_kg != self._payload_kg:
             self.close()
             self._engine, self._payload_kg = self._open(payload_kg), payload_kg
@@ -132,7 +132,7 @@ def persisted_queries(db: Database, job_id: int, *, first_query: int = 0) -> dic
 
 
 def run_round(
-    engine: ExactEngine,
+    engine: PerStepEngine,
     space: QuerySpace,
     members: list[RoundQuery],
     snapshot: list[Cmp],

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from server.learning.demos import REACH_DURATION_S, reach_dmp
 from server.learning.dmp import Dmp
 from server.learning.errors import InvalidInputError
 from server.learning.gpr.space import (
@@ -16,7 +17,6 @@ from server.learning.gpr.space import (
     QuerySpace,
     space_for,
 )
-from server.learning.protocols.setup import REACH_DURATION_S, reach_dmp
 from server.learning.robots import Robot
 from server.learning.validation import FloatArray
 

@@ -19,6 +19,23 @@ beta_t          gains
 e_p, e_c        summed tracking error of an iteration and its threshold     (14)
 c               query of a CMP in the database                              (15), (16)
 ==============  ==========================================================  =========
+
+The file of each equation (under server/learning/):
+
+==========  =================================================================================
+equation    file
+==========  =================================================================================
+(1)         cmp.py (``Cmp``)
+(2)-(6)     dmp.py (``Dmp``); the phase of (4) in phase.py, the bases of (5), (6) in basis.py
+(7)         impedance.py (``ImpedanceLaw``)
+(8), (9)    tp.py (``TorquePrimitive``); the phase of (9) in phase.py (``TorquePhase``)
+(10), (11)  rls.py (``RecursiveRegression``, ``IterationSchedule``)
+(13)        learning_signal.py (``learning_signal``, ``LearningGains``)
+(14)        error_metric.py (``e_p_m``, ``e_c_m``); learner.py stops on it
+(15), (16)  gpr/model.py (``GprModel``)
+==========  =================================================================================
+
+Every control step runs (7) and (10)-(13): sim/engine.py (``PerStepEngine``).
 """
 
 from server.learning.basis import RbfBasis

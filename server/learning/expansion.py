@@ -28,7 +28,8 @@ from server.learning.dmp import Dmp
 from server.learning.errors import InvalidInputError
 from server.learning.gpr.model import GprModel
 from server.learning.gpr.space import QUERY_SPACE_KEY, QuerySpace
-from server.learning.learner import Engine, IterationLog, LearningConfig, LearningResult, learn
+from server.learning.learner import IterationLog, LearningConfig, LearningResult, learn
+from server.learning.sim.engine import PerStepEngine
 from server.learning.sim.plan import ExecutionPlan
 from server.learning.tp import TorquePrimitive
 from server.learning.validation import FloatArray
@@ -116,7 +117,7 @@ def generalized_start(
 
 
 def learn_round(
-    engine: Engine,
+    engine: PerStepEngine,
     space: QuerySpace,
     starts: Sequence[Start],
     plans: Sequence[ExecutionPlan],
@@ -162,7 +163,7 @@ def learn_round(
 
 
 def expand(
-    engine: Engine,
+    engine: PerStepEngine,
     space: QuerySpace,
     queries: Sequence[ArrayLike],
     plan_for: Callable[[FloatArray, Dmp | None], ExecutionPlan],

@@ -12,15 +12,15 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from server.learning.error_metric import e_c_m
 from server.learning.errors import InvalidInputError
 from server.learning.rls import DEFAULT_LAMBDA, RecursiveRegression
-from server.learning.sim.engine import ExactEngine
+from server.learning.sim.engine import PerStepEngine
 from server.learning.sim.plan import ExecutionPlan
 from server.learning.sim.record import ExecutionRecord
 from server.learning.tp import TorquePrimitive
 from server.learning.validation import FloatArray, positive
 
-Engine = ExactEngine
 #: A TP beyond this many times a motor's limit is not a torque this robot can give: learning
 #: has run away (the same factor bounds imported TPs).
 TP_LIMIT_FACTOR = 10.0
@@ -68,7 +68,8 @@ class LearningConfig:
                 raise InvalidInputError(name, f"must be an integer >= 1, got {value!r}")
 
     def e_c(self, plan: ExecutionPlan) -> float:
-        return self.mean_error_m * plan.n_steps
+        """e_c of eq. 14 for ``plan``'s L steps [m]."""
+        return e_c_m(self.mean_error_m, plan.n_steps)
 
 
 @dataclass(frozen=True)
@@ -203,7 +204,7 @@ def _out_of_executions(n: int, last: IterationLog, learned: bool, e_c: float) ->
 
 
 def learn(
-    engine: Engine,
+    engine: PerStepEngine,
     plans: Sequence[ExecutionPlan],
     initial_tps: Sequence[TorquePrimitive] | None = None,
     config: LearningConfig | None = None,

@@ -1,7 +1,10 @@
-"""The settings a TP is learned with: engine, eq. 13 gains and eq. 11 RLS parameters.
+"""The settings a TP is learned with: engine, eq. 13 gains and eq. 11 RLS parameters, and
+each robot's defaults (``learning_params``).
 
 Every learned CMP stores them (with the impedance gains of eq. 7), so a result can be
-reproduced and generalization can refuse to mix TPs of different controllers.
+reproduced and generalization can refuse to mix TPs of different controllers. The engine
+names live here, with the setting they validate; server/learning/sim/factory.py builds the
+engine a name stands for.
 """
 
 from __future__ import annotations
@@ -9,17 +12,23 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from server.learning.controller import LearningGains
 from server.learning.errors import InvalidInputError
-from server.learning.rls import LAMBDA
+from server.learning.learning_signal import LearningGains
+from server.learning.rls import DEFAULT_LAMBDA, LAMBDA
+from server.learning.robots import Robot
 from server.learning.validation import finite
+
+#: Engine names a job may ask for -> their backend of ``sim.engine.PerStepEngine``: ``exact``
+#: (mujoco.batch) and ``reference`` (plain MuJoCo per simulation). Both run the same eq. 7
+#: and eq. 10-13 every control step.
+ENGINES = {"exact": "batch", "reference": "reference"}
+DEFAULT_ENGINE = "exact"
 
 #: Named parameter sets. ``paper``: the paper's lambda = 0.995, P_0 = 1 and
 #: beta_t / alpha_t = 0.5 s, no lead; its alpha_t = 1 is in the units of CoMan's controller,
 #: which the paper does not give, so alpha_t is scaled to the impedance: alpha_t = r K_p with
-#: the robot's rate r (see ``protocols.setup.LEARNING_RATE``). ``default``: the same method
-#: and values except lambda = 0.999 per 1 ms step (``protocols.setup.DEFAULT_LAMBDA`` says
-#: why) and its own r.
+#: the robot's rate r (see ``LEARNING_RATE``). ``default``: the same method and values
+#: except lambda = 0.999 per 1 ms step (``rls.DEFAULT_LAMBDA`` says why) and its own r.
 PRESETS = ("default", "paper")
 #: beta_t / alpha_t [s] of the paper (alpha_t = 1, beta_t = 0.5).
 PAPER_BETA_OVER_ALPHA_S = 0.5
@@ -32,7 +41,7 @@ class LearningParams:
 
     ``learn_in_contact``: True (the paper) lets eq. 10 learn on every step; False (opt-in, a
     deviation) stops at an execution's first step that ends touching the scene, so the TP learns
-    only the free-space part (:class:`~server.learning.sim.engine.ExactEngine`).
+    only the free-space part (:class:`~server.learning.sim.engine.PerStepEngine`).
     """
 
     engine: str
@@ -65,3 +74,58 @@ class LearningParams:
         if not values.pop("learn_in_contact"):
             values["in_contact"] = 0.0
         return {**{f"learning_{k}": v for k, v in values.items()}, "engine": engine}
+
+
+#: alpha_t / K_p per robot and preset, chosen on the learning matrix
+#: (server/experiments/matrix.py: 20 movements of 0.3-5 s, 2-25 cm, 3-D, arcs, 100 Hz-1 kHz
+#: and jittered demonstrations, payloads 0-1.5 kg), never on one experiment;
+#: beta_t / alpha_t = 0.5 s throughout.
+#: ``default`` (lambda = 0.999): coman_arm 0.6 converges on all 20 (0.5 leaves the slowest
+#: at 11 executions, 0.7 misses one); iiwa14 0.7 (0.5-1.0 all converge, 1.4 does not).
+#: ``paper`` (lambda = 0.995): coman_arm 0.3 (0.35-0.5 leave the 1 kg / 2 s movement on a
+#: plateau just above e_c), iiwa14 0.5 (0.4-0.6 converge on all 20).
+LEARNING_RATE = {
+    "default": {"coman_arm": 0.6, "iiwa14": 0.7},
+    "paper": {"coman_arm": 0.3, "iiwa14": 0.5},
+}
+DEFAULT_LEARNING_RATE = 0.5
+LAMBDA_BY_PRESET = {"default": DEFAULT_LAMBDA, "paper": LAMBDA}
+
+
+def learning_params(
+    robot: Robot,
+    *,
+    preset: str = "default",
+    engine: str | None = None,
+    alpha_t: float | None = None,
+    beta_t: float | None = None,
+    lam: float | None = None,
+    p0: float | None = None,
+    learn_in_contact: bool | None = None,
+) -> LearningParams:
+    """The robot's learning settings from ``preset``, with any value given overriding it.
+
+    alpha_t = r K_p of the low preset (r from LEARNING_RATE), beta_t = 0.5 s x alpha_t,
+    P_0 = 1; lambda 0.999 (``default``) or the paper's 0.995 (``paper``). ``beta_t``
+    follows an overridden alpha_t.
+    """
+    if preset not in PRESETS:
+        raise InvalidInputError("preset", f"must be one of {PRESETS}, got {preset!r}")
+    engine = engine or DEFAULT_ENGINE
+    if engine not in ENGINES:
+        raise InvalidInputError("engine", f"must be one of {tuple(ENGINES)}, got {engine!r}")
+    rate = LEARNING_RATE[preset].get(robot.arm or robot.name, DEFAULT_LEARNING_RATE)
+    alpha = rate * robot.gains["low"].kp_n_per_m if alpha_t is None else alpha_t
+    return LearningParams(
+        engine=engine,
+        alpha_t=alpha,
+        beta_t=PAPER_BETA_OVER_ALPHA_S * alpha if beta_t is None else beta_t,
+        lam=LAMBDA_BY_PRESET[preset] if lam is None else lam,
+        p0=PAPER_P0 if p0 is None else p0,
+        learn_in_contact=True if learn_in_contact is None else learn_in_contact,
+    )
+
+
+def learning_gains(robot: Robot) -> LearningGains:
+    """The robot's default eq. 13 gains (``learning_params(robot).gains``)."""
+    return learning_params(robot).gains

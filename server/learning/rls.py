@@ -1,7 +1,9 @@
-"""Recursive regression of the TP weights (eq. 10-13), one weighted RLS per joint and basis.
+"""Recursive regression of the TP weights (eq. 10-11), one weighted RLS per joint and basis.
 
     P_ij <- (P_ij - P_ij^2 / (lambda / psi_i + P_ij)) / lambda      (11)
     w_ij <- w_ij + psi_i P_ij eps_j                                  (10)
+
+eps_j is the learning signal of eq. 13, in server/learning/learning_signal.py.
 
 The seed's eq. (11) is garbled; we implement the standard locally weighted RLS form above.
 Bases with psi_i < PSI_FLOOR are skipped (neither P nor w change): with psi -> 0, eq. 11

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from server.reports.all import EXPERIMENTS, AllReport
+from server.reports.model import EXPERIMENTS, AllReport
 
 #: "learning is almost twice as fast if the initial TPs are defined using statistical
 #: generalization" (Sec. IV, Fig. 5): the paper's only ratio.
@@ -146,13 +146,15 @@ def _const(module: str, name: str) -> Any:
 
 def fixed_deviations(report: AllReport) -> list[str]:
     """The modelling choices that differ from the paper, with their values from the code."""
+    # Imported here, not for a cycle: these load MuJoCo, which the rest of the report never needs.
+    from server.learning.demos import REACH_DURATION_S
     from server.learning.learner import WARM_START_BELOW, LearningConfig
-    from server.learning.protocols.setup import LEARNING_RATE, REACH_DURATION_S
+    from server.learning.params import LEARNING_RATE
     from server.learning.robots.body_region import LOWER_ARM_N_PER_M
 
     config = LearningConfig()
     rates = ", ".join(f"{k} {v}" for k, v in LEARNING_RATE["default"].items())
-    order = _const("server.learning.protocols.expand", "WARM_ORDER")
+    order = _const("server.experiments.expand", "WARM_ORDER")
     solref = _const("server.learning.robots.scenes", "SCENE_SOLREF")
     out = [
         "Simulation (MuJoCo), not the real CoMan, no human tutor: demonstrations are "

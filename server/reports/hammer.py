@@ -13,8 +13,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from server.learning.protocols.hammer import HammerReport, strike_speed_m_s
-from server.learning.protocols.scored import SMOOTHED_PEAK_STEPS
+from server.experiments.hammer import HammerReport, strike_speed_m_s
+from server.experiments.scored import SMOOTHED_PEAK_STEPS
 
 
 def write_hammer(report: HammerReport, out_dir: Path) -> list[Path]:

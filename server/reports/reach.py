@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from server.learning.protocols.reach import ReachReport
+from server.experiments.reach import ReachReport
 
 
 def write_reach(report: ReachReport, out_dir: Path) -> list[Path]:

@@ -8,7 +8,7 @@ import os
 import platform
 import time
 
-from server.reports.all import AllReport
+from server.reports.model import AllReport
 from server.reports.versus import Comparison
 
 TITLE = "Reproduction report: Petrič et al., Compliant Movement Primitives"

@@ -12,7 +12,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from server.reports.all import AllReport, RobotRun
 from server.reports.deviations import (
     PAPER_RATIO,
     PAPER_SIDE_ITERATIONS,
@@ -21,6 +20,7 @@ from server.reports.deviations import (
     fixed_deviations,
     measured_deviations,
 )
+from server.reports.model import AllReport, RobotRun
 
 
 @dataclass(frozen=True)

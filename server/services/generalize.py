@@ -22,7 +22,7 @@ from db.models import CmpStatus, Provenance
 from db.repository import cmps as repo
 from db.repository import generalize as queries
 from db.repository.generalize import LearnedSpace
-from server.jobs.examples import LearnedSource, NoExamplesError
+from server.jobs.gpr_examples import LearnedSource, NoExamplesError
 from server.learning.cmp import MAX_ABS_QUERY, Cmp
 from server.learning.errors import InvalidInputError
 from server.learning.generalize import GprCache, GprModel, space_for

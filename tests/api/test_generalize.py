@@ -32,7 +32,7 @@ def client(api: TestClient) -> TestClient:
 def exact_gains() -> dict:
     """The gains record of a TP learned on the exact engine with coman_arm's defaults."""
     from server.jobs.gains import gains_record
-    from server.learning.protocols.setup import learning_params
+    from server.learning.params import learning_params
     from server.learning.robots import load_robot
 
     robot = load_robot(ROBOT)

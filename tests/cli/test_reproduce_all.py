@@ -12,7 +12,7 @@ from typing import Any
 
 import pytest
 
-from server.reports.all import AllReport, ExperimentRun, RobotRun
+from server.reports.model import AllReport, ExperimentRun, RobotRun
 from server.reports.versus import PAPER_RATIO, compare
 from tests.cli.conftest import invoke
 from tests.utils import iiwa_or_skip

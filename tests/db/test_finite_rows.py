@@ -9,11 +9,14 @@ import pytest
 
 from db.engine import Database
 from db.repository import jobs as repo
+from server.experiments.reach import reach_offsets_m
 from server.jobs.progress import Progress
+from server.learning.demos import reach_dmp
 from server.learning.errors import InvalidInputError
 from server.learning.learner import LearningConfig, learn
-from server.learning.protocols.setup import make_engine, plans_for, reach_dmp, reach_offsets_m
 from server.learning.robots import load_robot
+from server.learning.sim.factory import make_engine
+from server.learning.sim.plan import plans_for
 
 METRICS = {
     "e_p": 1.0,

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from server.api.main import create_app
-from server.learning.protocols.setup import min_jerk_demo
+from server.learning.demos import min_jerk_demo
 from server.learning.robots import load_robot
 from server.settings import Settings
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 from fastapi.testclient import TestClient
 
-from server.learning.protocols.setup import learning_params
+from server.learning.params import learning_params
 from server.learning.robots import load_robot
 from tests.jobs.conftest import finished, reach_body, wait_for
 

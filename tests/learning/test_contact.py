@@ -8,18 +8,14 @@ import mujoco
 import numpy as np
 import pytest
 
-from server.learning.protocols.hammer import (
-    pre_contact_steps,
-    strike_demo,
-    strike_dmp,
-    table_top_z_m,
-)
-from server.learning.protocols.setup import make_engine, plans_for, reach_dmp
+from server.experiments.hammer import pre_contact_steps, strike_demo, strike_dmp, table_top_z_m
+from server.learning.demos import reach_dmp
 from server.learning.robots import load_robot
 from server.learning.robots.hammer import HAMMER_16OZ, STEEL_DENSITY_KG_M3
 from server.learning.robots.scenes import OBSTACLE_CONTACT_AFTER_M, TABLE_BELOW_FACE_M
 from server.learning.sim.contact import ContactSide
-from server.learning.sim.plan import ExecutionPlan
+from server.learning.sim.factory import make_engine
+from server.learning.sim.plan import ExecutionPlan, plans_for
 from server.learning.sim.record import ExecutionRecord
 from tests.utils import iiwa_or_skip
 

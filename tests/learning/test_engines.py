@@ -6,18 +6,16 @@ import mujoco
 import numpy as np
 import pytest
 
+from server.experiments.reach import reach_offsets_m
 from server.learning.basis import PSI_FLOOR
-from server.learning.controller import LearningGains
+from server.learning.demos import reach_dmp
 from server.learning.learner import LearningConfig, learn
-from server.learning.protocols.setup import (
-    learning_gains,
-    make_engine,
-    plans_for,
-    reach_dmp,
-    reach_offsets_m,
-)
+from server.learning.learning_signal import LearningGains
+from server.learning.params import learning_gains
 from server.learning.rls import RecursiveRegression
 from server.learning.robots import load_robot
+from server.learning.sim.factory import make_engine
+from server.learning.sim.plan import plans_for
 from tests.utils import iiwa_or_skip
 
 

@@ -8,14 +8,16 @@ import numpy as np
 import pytest
 from sklearn.gaussian_process import GaussianProcessRegressor
 
+from server.experiments.beyond import run_active, run_duration_payload
+from server.experiments.expand import run_expand
+from server.learning.demos import reach_dmp
 from server.learning.expansion import expand
 from server.learning.gpr.hyper import JITTER, KernelParams, fit_hyperparameters, length_scale_floor
 from server.learning.gpr.model import GprModel
 from server.learning.gpr.space import GOAL_OFFSET_2D
-from server.learning.protocols.beyond import run_active, run_duration_payload
-from server.learning.protocols.expand import run_expand
-from server.learning.protocols.setup import make_engine, plans_for, reach_dmp
 from server.learning.robots import load_robot
+from server.learning.sim.factory import make_engine
+from server.learning.sim.plan import plans_for
 from tests.utils import iiwa_or_skip
 
 

@@ -7,13 +7,14 @@ import numpy as np
 import pytest
 
 from server.learning.cmp import Cmp
+from server.learning.demos import reach_dmp
 from server.learning.errors import InvalidInputError
 from server.learning.expansion import ExpansionStep, expand, rounds
 from server.learning.gpr.space import GOAL_OFFSET_2D
 from server.learning.learner import LearningConfig
-from server.learning.protocols.setup import make_engine, plans_for, reach_dmp
 from server.learning.robots import load_robot
-from server.learning.sim.plan import ExecutionPlan
+from server.learning.sim.factory import make_engine
+from server.learning.sim.plan import ExecutionPlan, plans_for
 
 #: Six goals on a 10 cm circle; reaches of 0.5 s, and 0.6 s where dy < 0 (plans of two
 #: lengths in one round: the engine batches them separately).

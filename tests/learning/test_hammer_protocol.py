@@ -10,11 +10,7 @@ import json
 import numpy as np
 import pytest
 
-from server.learning.protocols.hammer import (
-    PRE_CONTACT_MEAN_ERROR_M,
-    run_hammer,
-    strike_speed_m_s,
-)
+from server.experiments.hammer import PRE_CONTACT_MEAN_ERROR_M, run_hammer, strike_speed_m_s
 from server.learning.robots import load_robot
 
 KEYS = {

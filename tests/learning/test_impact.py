@@ -7,10 +7,10 @@ from __future__ import annotations
 
 import pytest
 
+from server.experiments.hammer import table_top_z_m
+from server.experiments.impact import strike
+from server.experiments.scored import scaled_stiff
 from server.learning.errors import InvalidInputError
-from server.learning.protocols.hammer import table_top_z_m
-from server.learning.protocols.impact import strike
-from server.learning.protocols.scored import scaled_stiff
 from server.learning.robots import load_robot
 from tests.utils import iiwa_or_skip
 

@@ -9,13 +9,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from server.experiments.hammer import pre_contact_steps, strike_dmp, table_top_z_m
+from server.learning.demos import reach_dmp
 from server.learning.learner import LearningConfig, learn
-from server.learning.params import LearningParams
-from server.learning.protocols.hammer import pre_contact_steps, strike_dmp, table_top_z_m
-from server.learning.protocols.setup import learning_params, make_engine, plans_for, reach_dmp
+from server.learning.params import LearningParams, learning_params
 from server.learning.rls import RecursiveRegression
 from server.learning.robots import load_robot
-from server.learning.sim.plan import ExecutionPlan
+from server.learning.sim.factory import make_engine
+from server.learning.sim.plan import ExecutionPlan, plans_for
 
 
 def _learn_once(robot_name: str, plan: ExecutionPlan, learn_in_contact: bool):
@@ -65,8 +66,8 @@ def test_the_weights_stop_at_the_first_contact(strike) -> None:
 def test_learned_on_the_table_it_strikes_as_demonstrated(strike) -> None:
     """Learned to e_c (pre-contact 1 mm) on the table: the paper's TP strikes at 0.88 m/s, the
     opt-in's at 0.47, the demonstration's 0.48 (measured, the hammer protocol's ablation)."""
-    from server.learning.protocols.hammer import PRE_CONTACT_MEAN_ERROR_M, strike_speed_m_s
-    from server.learning.protocols.scored import ScoredEngine, window_config_mean
+    from server.experiments.hammer import PRE_CONTACT_MEAN_ERROR_M, strike_speed_m_s
+    from server.experiments.scored import ScoredEngine, window_config_mean
     from server.learning.sim.plant import ImpedancePlant
 
     scene, plan = strike

@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from server.experiments.matrix import Movement, movements, run_matrix
+from server.experiments.reachability import reachable
 from server.learning.errors import InvalidInputError
-from server.learning.protocols.matrix import Movement, movements, run_matrix
-from server.learning.protocols.reachability import reachable
-from server.learning.protocols.setup import make_engine
 from server.learning.robots import load_robot
+from server.learning.sim.factory import make_engine
 from server.learning.sim.plan import ExecutionPlan
 from tests.utils import iiwa_or_skip
 

@@ -9,9 +9,9 @@ import mujoco
 import numpy as np
 import pytest
 
+from server.experiments.reach import reach_offsets_m
 from server.learning import InvalidInputError, ModelUnavailableError
 from server.learning.kinematics import solve_position_ik
-from server.learning.protocols.setup import reach_offsets_m
 from server.learning.robots import (
     ImpedanceGains,
     Robot,

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from server.learning.protocols.hammer import strike_demo
+from server.experiments.hammer import strike_demo
 from server.learning.robots import load_robot
 from tests.e2e.test_viewer_browser import (  # the browser, the service and what they read
     CHARTS_AND_SCENE_BOX,

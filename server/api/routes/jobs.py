@@ -38,7 +38,7 @@ from server.api.schemas.jobs import (
     LearnJobCreate,
     QueryResultPublic,
 )
-from server.jobs.examples import learned_examples
+from server.jobs.gpr_examples import learned_examples
 from server.jobs.spaces import DURATION_RANGE_S, check_expand_query, default_expand_space
 from server.learning.dmp import Dmp
 from server.learning.errors import InvalidInputError

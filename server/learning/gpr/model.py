@@ -1,5 +1,27 @@
 """GPR over a CMP database (eq. 15-16): query c -> [w_q, w_tau, g, y0, log tau] with a std.
 
+In the paper's notation, the database and the map it is regressed into are
+
+    H = {w_tau_k, c_k},   k = 1, ..., n                                         (15)
+    F_H : c -> [w_q, w_tau]                                                      (16)
+
+(the paper counts the n examples with M, the number of joints here), and F_H(c) is the
+GPR posterior at c. Here each example's output y_k holds w_q, w_tau and the rest of its CMP
+(g, y0, log tau; ``layout.py``), normalised per output to zero mean and unit std over the
+examples (an output equal in all of them is copied, not regressed), and c_k is normalised
+likewise (``state.py``). With Y Shape (n, P) the normalised outputs,
+k(c, c') = s^2 exp(-|(c - c') / l|^2 / 2) on normalised queries, K = [k(c_i, c_j)] and
+k_* = [k(c_i, c)] Shape (n,), the model computes
+
+    mean(c) = k_*^T (K + sigma_n^2 I)^-1 Y
+    var(c)  = k(c, c) - k_*^T (K + sigma_n^2 I)^-1 k_*,      k(c, c) = s^2
+
+with a Cholesky factor L L^T = K + sigma_n^2 I (+ ``hyper.JITTER``): v = L^-1 k_*,
+mean = v^T L^-1 Y, var = s^2 - v^T v clipped at 0 (``exact.py``). s^2, l and sigma_n^2 maximise
+the marginal likelihood summed over the outputs (``hyper.py``). The prediction is
+y_mean + y_scale mean(c) in each output's units, its std y_scale sqrt(var(c)), and
+``std_scalar`` = sqrt(var(c)), the latent std (sigma_n^2 not added).
+
 Choices (the paper is silent on them):
 
 * One Gaussian process for all outputs, sharing one kernel (see ``hyper.py``). The posterior

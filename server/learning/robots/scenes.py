@@ -24,7 +24,7 @@ Wood Handbook, tables 5-1, 5-3), a flat 13.6 mm face on it k = 2 a E / (1 - nu^2
 and with ~1 kg behind the face the contact lasts pi sqrt(m / k) ~ 0.6 ms. So the first-step
 peak force is set by the solver's time constant (MuJoCo's default 20 ms is a soft, rubbery
 surface), not by the materials: the protocol also reports a 10 ms mean, which is not
-(``server.learning.protocols.hammer``). Critical damping: wood is lossy and a hammer does not
+(``server.experiments.hammer``). Critical damping: wood is lossy and a hammer does not
 bounce off a table (restitution not modelled).
 """
 

@@ -1,4 +1,4 @@
-"""The exact engine: eq. 7 and eq. 10-13 at every control step, for a batch of movements.
+"""The per-step engine: eq. 7 and eq. 10-13 at every control step, for a batch of movements.
 
 Per step k and simulation b: read q, q_dot, p and J at the state of step k, compute the
 TP's torque tau_f(s_k) from the current weights (eq. 8), the eq. 7 command (clipped to the
@@ -9,7 +9,9 @@ them on a thread pool (``mujoco.batch.Batch``).
 
 Two backends run the same loop: ``batch`` (mujoco.batch, the default) and ``reference``
 (one MjData per simulation, mj_step / mj_kinematics / mj_jacSite), so a test can check the
-batched path against plain MuJoCo.
+batched path against plain MuJoCo. The engine names of the API pick them: ``exact`` is
+``batch`` and ``reference`` is ``reference`` (``params.ENGINES``; ``sim/factory.py`` builds
+an engine from its name).
 """
 
 from __future__ import annotations
@@ -19,8 +21,8 @@ from collections.abc import Sequence
 import numpy as np
 from mujoco.batch import Batch
 
-from server.learning.controller import LearningGains
 from server.learning.errors import InvalidInputError
+from server.learning.learning_signal import LearningGains
 from server.learning.rls import RecursiveRegression
 from server.learning.sim.plan import ExecutionPlan
 from server.learning.sim.plant import ImpedancePlant
@@ -31,8 +33,9 @@ from server.learning.tp import TorquePrimitive
 BACKENDS = ("batch", "reference")
 
 
-class ExactEngine:
-    """Runs B executions per call, step by step. A context manager (owns MuJoCo batches).
+class PerStepEngine:
+    """Runs B executions per call, step by step, on either backend (the ``exact`` and the
+    ``reference`` engine). A context manager (owns MuJoCo batches).
 
     ``plant``: the robot model and its eq. 7 law; ``learning``: alpha_t, beta_t of eq. 13.
     Plans of different lengths L are run as separate batches.
@@ -80,7 +83,7 @@ class ExactEngine:
     def close(self) -> None:
         self._steppers.clear()
 
-    def __enter__(self) -> ExactEngine:
+    def __enter__(self) -> PerStepEngine:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -11,6 +12,7 @@ from server.learning.dmp import Dmp
 from server.learning.errors import InvalidInputError
 from server.learning.phase import TorquePhase
 from server.learning.rls import IterationSchedule
+from server.learning.robots import Robot
 from server.learning.tp import ALPHA_S, TorquePrimitive
 from server.learning.validation import FloatArray, positive
 
@@ -108,6 +110,11 @@ class ExecutionPlan:
     def feedforward_nm(self, tp: TorquePrimitive) -> FloatArray:
         """tau_f(s(t_k)) per step (eq. 8). Shape (L, M)."""
         return self.psi_normalized @ tp.w.T
+
+
+def plans_for(robot: Robot, dmps: Sequence[Dmp], n_basis: int = 30) -> list[ExecutionPlan]:
+    """One plan per DMP at the robot's timestep, with ``n_basis`` TP bases."""
+    return [ExecutionPlan(dmp, robot.timestep_s, n_basis=n_basis) for dmp in dmps]
 
 
 #: How far a DMP may start from the robot's home end effector and still be learned [m].

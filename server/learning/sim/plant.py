@@ -7,8 +7,8 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from server.learning.controller import ImpedanceLaw
 from server.learning.errors import InvalidInputError
+from server.learning.impedance import ImpedanceLaw
 from server.learning.robots import ImpedanceGains, Robot
 from server.learning.sim.contact import ContactSide
 from server.learning.validation import FloatArray

@@ -1,4 +1,4 @@
-"""What one execution produced, and its metrics (eq. 14)."""
+"""What one execution produced, and its metrics (eq. 14, server/learning/error_metric.py)."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ from functools import cached_property
 
 import numpy as np
 
+from server.learning.error_metric import e_p_m, tracking_error_norm_m
 from server.learning.validation import FloatArray
 
 
@@ -37,13 +38,13 @@ class ExecutionRecord:
 
     @cached_property
     def error_norm_m(self) -> FloatArray:
-        """||e(j)|| per step. Shape (L,)."""
-        return np.asarray(np.linalg.norm(self.p_d_m - self.p_m, axis=1))
+        """||e(j)|| per step (eq. 14). Shape (L,) [m]."""
+        return tracking_error_norm_m(self.p_d_m, self.p_m)
 
     @property
     def e_p(self) -> float:
         """e_p = sum_j ||e(j)|| over the L steps of the execution (eq. 14) [m]."""
-        return float(self.error_norm_m.sum())
+        return e_p_m(self.error_norm_m)
 
     @property
     def mean_error_m(self) -> float:

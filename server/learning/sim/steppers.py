@@ -1,4 +1,4 @@
-"""How the exact engine advances B simulations: mujoco.batch, or plain MuJoCo per simulation.
+"""How the per-step engine advances B simulations: mujoco.batch, or plain MuJoCo per simulation.
 
 Both give, at the state of step k, q and q_dot Shape (B, nv), the end-effector position p
 Shape (B, 3) [m] and its translational Jacobian J Shape (B, 3, nv) (world == base frame),

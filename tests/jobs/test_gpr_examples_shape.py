@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from server.jobs.examples import regressing_with
-from server.learning.protocols.setup import reach_dmp
+from server.jobs.gpr_examples import regressing_with
+from server.learning.demos import reach_dmp
 from server.learning.robots import load_robot
 from server.learning.sim.plan import ExecutionPlan
 from tests.utils import synthetic_learned_cmp

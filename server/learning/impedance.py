@@ -1,10 +1,12 @@
-"""Cartesian impedance control of eq. 7 and the learning signal of eq. 13, written once.
+"""Cartesian impedance control of eq. 7, written once.
 
     tau_u = J^T (K_p e + K_d e_dot + K_i e_ddot) - N K_n q_dot + tau_f(s)          (7)
             [+ N K_q (q_home - q)]   (optional null-space posture spring, K_q = 0 by default)
-    eps   = J^T (alpha_t e + beta_t e_dot)                                          (13)
 
-No gravity, friction or inverse-dynamics model. Every engine, test and tool calls these two
+The learning signal of eq. 13 is server/learning/learning_signal.py; ``ImpedanceLaw.command``
+computes it in the same product with J^T, the engines' per-step form.
+
+No gravity, friction or inverse-dynamics model. Every engine, test and tool calls these
 functions; they are vectorised over a leading batch axis B (one row per simulation) so that a
 batch of movements costs one numpy call per term and control step.
 
@@ -24,34 +26,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from server.learning.errors import InvalidInputError
+from server.learning.learning_signal import LearningGains, signal_force
 from server.learning.robots.robot import ImpedanceGains
-from server.learning.validation import FloatArray, finite, finite_array
+from server.learning.validation import FloatArray, finite_array
 
 #: Damping of J J^T in the pseudo-inverse [m^2]. Both arms' J J^T have eigenvalues of
 #: 1e-2 to 1e-1 m^2 away from singularities (link lengths 0.2-0.4 m), so 1e-6 changes N by
 #: < 1e-4 there and keeps it bounded at a singularity.
 PINV_DAMPING_M2 = 1e-6
 _DAMPING = PINV_DAMPING_M2 * np.eye(3)
-
-
-@dataclass(frozen=True)
-class LearningGains:
-    """alpha_t [N/m] and beta_t [N s/m] of eq. 13.
-
-    With eps in N m, alpha_t plays the role of a stiffness: eps is the joint torque that a
-    spring alpha_t and a damper beta_t at the end effector would add. The paper's alpha_t = 1,
-    beta_t = 0.5 are in the units of its robot; their ratio beta_t / alpha_t = 0.5 s is unit-free.
-    """
-
-    alpha_t: float
-    beta_t: float
-
-    def __post_init__(self) -> None:
-        for name in ("alpha_t", "beta_t"):
-            value = finite(f"learning.{name}", getattr(self, name))
-            if value < 0.0:
-                raise InvalidInputError(f"learning.{name}", f"must be >= 0, got {value!r}")
-            object.__setattr__(self, name, value)
 
 
 @dataclass(frozen=True, eq=False)
@@ -145,11 +128,6 @@ class ImpedanceLaw:
         return np.clip(tau_nm, -self.tau_max_nm, self.tau_max_nm)
 
 
-def signal_force(e_m: FloatArray, e_dot_m_s: FloatArray, gains: LearningGains) -> FloatArray:
-    """alpha_t e + beta_t e_dot, the task-space force of eq. 13 [N]. Shape (B, 3)."""
-    return np.asarray(gains.alpha_t * e_m + gains.beta_t * e_dot_m_s)
-
-
 def jacobian_transpose_times(J: FloatArray, force: FloatArray) -> FloatArray:
     """J^T f per simulation. ``J`` Shape (B, 3, nv), ``force`` Shape (B, 3). Shape (B, nv)."""
     return np.matmul(force[:, None, :], J)[:, 0, :]
@@ -171,10 +149,3 @@ def nullspace_projector(J: FloatArray) -> FloatArray:
     J = np.asarray(J, dtype=np.float64)
     eye = np.eye(J.shape[1])
     return np.stack([nullspace_project(J[None], row[None])[0] for row in eye], axis=1)
-
-
-def learning_signal(
-    J: FloatArray, e_m: FloatArray, e_dot_m_s: FloatArray, gains: LearningGains
-) -> FloatArray:
-    """eps of eq. 13. ``J`` Shape (B, 3, M), errors Shape (B, 3) in J's frame. Shape (B, M)."""
-    return jacobian_transpose_times(J, signal_force(e_m, e_dot_m_s, gains))

@@ -8,17 +8,21 @@ from typing import Any
 
 import numpy as np
 
+from server.learning.demos import reach_dmp
 from server.learning.learner import IterationLog, LearningConfig, LearningResult, learn
-from server.learning.protocols.setup import (
-    DEFAULT_ENGINE,
-    make_engine,
-    plans_for,
-    reach_dmp,
-    reach_offsets_m,
-)
+from server.learning.params import DEFAULT_ENGINE
 from server.learning.robots import Robot
-from server.learning.sim.plan import ExecutionPlan
+from server.learning.sim.factory import make_engine
+from server.learning.sim.plan import ExecutionPlan, plans_for
 from server.learning.validation import FloatArray
+
+REACH_RADIUS_M = 0.14
+
+
+def reach_offsets_m(n_targets: int = 8, radius_m: float = REACH_RADIUS_M) -> FloatArray:
+    """End points equally spaced on a horizontal circle, starting along +x. Shape (n, 3)."""
+    angles = 2.0 * np.pi * np.arange(n_targets) / n_targets
+    return np.stack([radius_m * np.cos(angles), radius_m * np.sin(angles), 0 * angles], axis=1)
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 """Eq. 14 over the first steps of an execution only, stiff gains matched to an error, and
 the contact-force summary of one execution (:class:`Outcome`).
 
-``ScoredEngine`` is the exact engine whose records score e_p (and the mean, max, final
+``ScoredEngine`` is the per-step engine whose records score e_p (and the mean, max, final
 errors) over the first ``scored_steps`` steps: the part of a strike before the desired path
 enters the table. The weights still learn at every step (eq. 10-13 are untouched); only the
 stopping rule looks at the window. It also keeps every record it returned (``history``), so
@@ -16,11 +16,12 @@ from functools import cached_property
 
 import numpy as np
 
-from server.learning.controller import LearningGains
+from server.learning.error_metric import e_p_m
 from server.learning.errors import InvalidInputError
+from server.learning.learning_signal import LearningGains
 from server.learning.rls import RecursiveRegression
 from server.learning.robots import ImpedanceGains, Robot
-from server.learning.sim.engine import ExactEngine
+from server.learning.sim.engine import PerStepEngine
 from server.learning.sim.plan import ExecutionPlan
 from server.learning.sim.plant import ImpedancePlant
 from server.learning.sim.record import ExecutionRecord
@@ -41,7 +42,7 @@ class ScoredRecord(ExecutionRecord):
 
     @property
     def e_p(self) -> float:
-        return float(self.scored_error_m.sum())
+        return e_p_m(self.scored_error_m)
 
     @property
     def mean_error_m(self) -> float:
@@ -56,8 +57,8 @@ class ScoredRecord(ExecutionRecord):
         return float(self.scored_error_m[-1])
 
 
-class ScoredEngine(ExactEngine):
-    """The exact engine with records scored over the first ``scored_steps`` steps.
+class ScoredEngine(PerStepEngine):
+    """The per-step engine with records scored over the first ``scored_steps`` steps.
 
     A learner's e_c is ``mean_error_m * L``: pass ``mean_error_m = e * scored_steps / L`` to
     stop at a mean error e over the window (:func:`window_config_mean`).

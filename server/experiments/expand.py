@@ -13,19 +13,15 @@ from typing import Any
 
 import numpy as np
 
+from server.experiments.reach import REACH_RADIUS_M, reach_offsets_m
+from server.learning.demos import reach_dmp
 from server.learning.dmp import Dmp
 from server.learning.expansion import ExpansionStep, expand
 from server.learning.gpr.space import GOAL_OFFSET_2D
 from server.learning.learner import IterationLog, LearningConfig, LearningResult, learn
-from server.learning.protocols.setup import (
-    REACH_RADIUS_M,
-    make_engine,
-    plans_for,
-    reach_dmp,
-    reach_offsets_m,
-)
 from server.learning.robots import Robot
-from server.learning.sim.plan import ExecutionPlan
+from server.learning.sim.factory import make_engine
+from server.learning.sim.plan import ExecutionPlan, plans_for
 from server.learning.validation import FloatArray
 
 #: Learning order of the warm run. Fig. 4's Roman numerals are not legible in our copy of

@@ -14,10 +14,11 @@ from typing import Any
 
 import numpy as np
 
+from server.learning.demos import min_jerk
 from server.learning.dmp import Dmp
 from server.learning.learner import IterationLog, LearningConfig, LearningResult, learn
-from server.learning.protocols.setup import make_engine, min_jerk
 from server.learning.robots import Robot
+from server.learning.sim.factory import make_engine
 from server.learning.sim.plan import ExecutionPlan
 from server.learning.validation import FloatArray
 

@@ -10,14 +10,9 @@ import numpy as np
 import pytest
 
 from server.learning import InvalidInputError
-from server.learning.controller import (
-    PINV_DAMPING_M2,
-    ImpedanceLaw,
-    LearningGains,
-    learning_signal,
-    nullspace_projector,
-)
+from server.learning.impedance import PINV_DAMPING_M2, ImpedanceLaw, nullspace_projector
 from server.learning.kinematics import site_jacobian
+from server.learning.learning_signal import LearningGains, learning_signal
 from server.learning.robots import ImpedanceGains, Robot, load_robot
 
 FD_STEP_RAD = 1e-6
@@ -158,8 +153,10 @@ def test_engine_learns_with_k_i() -> None:
     """The engines feed K_i the backward-difference acceleration (the acceleration of step k
     is not known before its torque): a reach still learns. K_i = 0.2 N s^2/m; 1.0 already
     destabilizes coman_arm's low-gain loop through that one-step delay (measured)."""
+    from server.learning.demos import reach_dmp
     from server.learning.learner import LearningConfig, learn
-    from server.learning.protocols.setup import make_engine, plans_for, reach_dmp
+    from server.learning.sim.factory import make_engine
+    from server.learning.sim.plan import plans_for
 
     robot = load_robot("coman_arm")
     low = robot.gains["low"]

@@ -20,32 +20,25 @@ import queue
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+from server.learning.errors import InvalidInputError
+from server.reports.model import EXPERIMENTS, ROBOTS, AllReport, Event, ExperimentRun, RobotRun
+from server.reports.render import html_report, markdown_report
+from server.reports.versus import compare
 
 if TYPE_CHECKING:
     from server.learning.learner import IterationLog
     from server.learning.robots import Robot
 
-ROBOTS = ("coman_arm", "iiwa14")
-EXPERIMENTS = ("reach", "expand", "hammer")
 #: Registry names that are an arm in a scene (the hammer protocol loads them itself).
 SCENE_SUFFIXES = ("_hammer", "_obstacle")
 
-
-@dataclass(frozen=True)
-class Event:
-    """``kind``: ``start`` / ``done`` of an experiment, or one ``execution`` of its learning
-    (``e_p`` [m], ``mean_error_m`` [m]); ``seconds`` on ``done``."""
-
-    robot: str
-    experiment: str
-    kind: str
-    e_p: float = float("nan")
-    mean_error_m: float = float("nan")
-    seconds: float = float("nan")
-
+# The experiments and robots (MuJoCo) and the figure writers (pyplot) are imported in the
+# functions that run them, not to dodge a cycle: importing this module (the CLI, a report
+# written from stored runs) loads neither, and a spawned worker loads them when it runs.
 
 OnEvent = Callable[[Event], None]
 OnLog = Callable[["IterationLog"], None]
@@ -54,62 +47,8 @@ OnLog = Callable[["IterationLog"], None]
 Produced = tuple[dict[str, Any], list[Path], int, float]
 
 
-@dataclass(frozen=True)
-class ExperimentRun:
-    """One experiment on one robot: its protocol's ``to_dict()`` (empty on error), the files
-    written (relative to the output folder), wall time [s], and the learning executions
-    behind it with the robot time they take (executions x movement duration, [s])."""
-
-    robot: str
-    name: str
-    seconds: float
-    data: dict[str, Any] = field(repr=False)
-    files: tuple[str, ...]
-    learning_executions: int = 0
-    robot_time_s: float = 0.0
-    error: str | None = None
-
-
-@dataclass(frozen=True)
-class RobotRun:
-    robot: str
-    #: Model facts the report's deviations quote: dof, friction range [N m], low K_p [N/m].
-    model: dict[str, float]
-    experiments: tuple[ExperimentRun, ...]
-
-    def get(self, name: str) -> ExperimentRun | None:
-        return next((e for e in self.experiments if e.name == name), None)
-
-
-@dataclass(frozen=True)
-class AllReport:
-    runs: tuple[RobotRun, ...]
-    wall_s: float
-    workers: int
-    engine: str
-    #: os.getloadavg() when the run ended: other work on the cores stretches wall_s.
-    load_average: tuple[float, ...] = ()
-
-    @property
-    def robots(self) -> tuple[str, ...]:
-        return tuple(run.robot for run in self.runs)
-
-    @property
-    def failed(self) -> list[ExperimentRun]:
-        return [e for run in self.runs for e in run.experiments if e.error is not None]
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "wall_s": self.wall_s,
-            "workers": self.workers,
-            "engine": self.engine,
-            "load_average": list(self.load_average),
-            "runs": [asdict(run) for run in self.runs],
-        }
-
-
 def _reach(arm: Robot, folder: Path, engine: str, nthread: int, log: OnLog) -> Produced:
-    from server.learning.protocols.reach import run_reach
+    from server.experiments.reach import run_reach
     from server.reports.reach import write_reach
 
     report = run_reach(arm, engine=engine, nthread=nthread, iter_callback=lambda *a: log(a[-1]))
@@ -119,7 +58,7 @@ def _reach(arm: Robot, folder: Path, engine: str, nthread: int, log: OnLog) -> P
 
 
 def _expand(arm: Robot, folder: Path, engine: str, nthread: int, log: OnLog) -> Produced:
-    from server.learning.protocols.expand import run_expand
+    from server.experiments.expand import run_expand
     from server.reports.expand import write_expand
 
     del engine  # run_expand runs the exact engine only
@@ -130,7 +69,7 @@ def _expand(arm: Robot, folder: Path, engine: str, nthread: int, log: OnLog) -> 
 
 
 def _hammer(arm: Robot, folder: Path, engine: str, nthread: int, log: OnLog) -> Produced:
-    from server.learning.protocols.hammer import run_hammer
+    from server.experiments.hammer import run_hammer
     from server.reports.hammer import write_hammer
 
     del nthread  # one movement: nothing to spread over threads
@@ -162,7 +101,7 @@ def run_robot(
 ) -> RobotRun:
     """Experiments 1-3 on ``robot``, files under ``out_dir/robot``. An experiment that raises
     is recorded with its error and the next one runs: the report shows what fits."""
-    from server.learning.robots import load_robot
+    from server.learning.robots import load_robot  # MuJoCo: see the module's top
 
     arm = load_robot(robot)
     folder = out_dir / robot
@@ -225,8 +164,7 @@ def run_all(
     Engines get one thread per worker's share of the cores: two processes of two threads
     each on two cores would only take turns.
     """
-    from server.learning.errors import InvalidInputError
-    from server.learning.robots.registry import list_robots
+    from server.learning.robots.registry import list_robots  # MuJoCo: see the module's top
 
     arms = [r for r in list_robots() if not r.endswith(SCENE_SUFFIXES)]
     unknown = [r for r in robots if r not in arms]
@@ -256,9 +194,6 @@ def run_all(
 def write_all(report: AllReport, out_dir: Path) -> list[Path]:
     """``report.json`` (every figure), ``report.md`` and ``index.html`` (the table, the
     deviations and the figures, which lie next to it under ``<robot>/``)."""
-    from server.reports.render import html_report, markdown_report
-    from server.reports.versus import compare
-
     out_dir.mkdir(parents=True, exist_ok=True)
     comparison = compare(report)
     paths = [out_dir / "report.json", out_dir / "report.md", out_dir / "index.html"]

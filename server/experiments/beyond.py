@@ -18,11 +18,13 @@ import numpy as np
 
 from server.learning.active import OrderComparison, QueryBox, compare_orders
 from server.learning.cmp import Cmp
+from server.learning.demos import reach_dmp
 from server.learning.gpr.model import GprModel
 from server.learning.gpr.space import GOAL_DURATION_PAYLOAD, GOAL_OFFSET_2D, QUERY_SPACE_KEY
 from server.learning.learner import LearningConfig, LearningResult, learn
-from server.learning.protocols.setup import make_engine, plans_for, reach_dmp
 from server.learning.robots import Robot
+from server.learning.sim.factory import make_engine
+from server.learning.sim.plan import plans_for
 from server.learning.tp import TorquePrimitive
 from server.learning.validation import FloatArray
 

@@ -17,8 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from server.learning.learner import LearningConfig, learn
-from server.learning.protocols.scored import (
+from server.experiments.scored import (
     Outcome,
     ScoredEngine,
     ScoredRecord,
@@ -27,7 +26,9 @@ from server.learning.protocols.scored import (
     matched,
     scaled_stiff,
 )
-from server.learning.protocols.setup import ENGINES, learning_params, reach_dmp
+from server.learning.demos import reach_dmp
+from server.learning.learner import LearningConfig, learn
+from server.learning.params import ENGINES, learning_params
 from server.learning.robots import ImpedanceGains, Robot, load_robot
 from server.learning.robots.body_region import LOWER_ARM_N_PER_M
 from server.learning.robots.scenes import obstacle_scene

@@ -9,7 +9,7 @@ lies inside the table (the DMP's 30 basis functions round the stop off over ~20 
 with no model of the hammer. e_c is judged on the pre-contact part: the steps before the
 desired path first goes below the table top. The learned CMP (a) is compared with (b) the
 stiff preset without a TP, scaled (K_p x f, K_d x sqrt f) until its pre-contact mean error
-equals the CMP's (:func:`~server.learning.protocols.scored.match_stiff_to_error`). Both run
+equals the CMP's (:func:`~server.experiments.scored.match_stiff_to_error`). Both run
 with their TP fixed.
 
 Force measures (all from mj_contactForce, |net force on the robot|): the raw peak (one 1 ms
@@ -36,7 +36,7 @@ opt-in ``learn_in_contact`` False (eq. 10 stops at each execution's first contac
 strikes at the demonstrated speed (0.47 m/s), its matched stiff controller at 0.39, and the
 raw peak ratio is that speed ratio (1.19), as a momentum-set first step must be.
 
-The control experiment (``equal_speed``, :mod:`~server.learning.protocols.impact`): the low
+The control experiment (``equal_speed``, :mod:`~server.experiments.impact`): the low
 gains and the matched stiff ones strike at the demonstrated speed from the same state, with
 a perfect feedforward. Their raw peaks are within a few % of each other (coman_arm 0.98);
 only the 10 ms mean and the impulse show the gains.
@@ -50,7 +50,7 @@ torque off A6) it converges in 3 iterations; so does the hammer as it is with
 leaves 2.9 mm: position-only eq. 7 lets the stiff hammer pivot, and its handle hits the
 table), which ``stiff_matched`` says.
 
-The unforeseen collision, run with the hammer, is :mod:`server.learning.protocols.obstacle`.
+The unforeseen collision, run with the hammer, is :mod:`server.experiments.obstacle`.
 """
 
 from __future__ import annotations
@@ -61,11 +61,9 @@ from typing import Any
 
 import numpy as np
 
-from server.learning.dmp import Dmp
-from server.learning.learner import IterationLog, LearningConfig, LearningResult, learn
-from server.learning.protocols.impact import EqualSpeed, strikes_at_equal_speed
-from server.learning.protocols.obstacle import ObstacleRuns, run_obstacle
-from server.learning.protocols.scored import (
+from server.experiments.impact import EqualSpeed, strikes_at_equal_speed
+from server.experiments.obstacle import ObstacleRuns, run_obstacle
+from server.experiments.scored import (
     Outcome,
     ScoredEngine,
     ScoredRecord,
@@ -75,7 +73,10 @@ from server.learning.protocols.scored import (
     scaled_stiff,
     window_config_mean,
 )
-from server.learning.protocols.setup import ENGINES, learning_params, min_jerk
+from server.learning.demos import min_jerk
+from server.learning.dmp import Dmp
+from server.learning.learner import IterationLog, LearningConfig, LearningResult, learn
+from server.learning.params import ENGINES, learning_params
 from server.learning.robots import ImpedanceGains, Robot, load_robot
 from server.learning.robots.registry import HANDLE_DIR
 from server.learning.robots.scenes import hammer_scene
@@ -162,7 +163,7 @@ class HammerReport:
     learned_in_air: Ablation
     learned_free_space: Ablation
     #: The control experiment: low and matched stiff gains striking at the demonstrated
-    #: speed from the same state (:mod:`~server.learning.protocols.impact`).
+    #: speed from the same state (:mod:`~server.experiments.impact`).
     equal_speed: EqualSpeed
     obstacle: ObstacleRuns
 

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from server.experiments.scored import smoothed_peak_n
 from server.learning.errors import InvalidInputError
 from server.learning.kinematics import site_jacobian, solve_position_ik
-from server.learning.protocols.scored import smoothed_peak_n
 from server.learning.robots import ImpedanceGains, Robot
 from server.learning.sim.plant import ImpedancePlant
 from server.learning.validation import positive

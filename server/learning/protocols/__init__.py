@@ -1,1 +1,0 @@
-"""Experiment protocols of the paper (§IV), as pure functions returning reports."""
