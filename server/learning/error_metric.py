@@ -2,9 +2,10 @@
 
     e_p = sum_{j=1..L} ||e(j)||,   e(j) = p_d(j) - p(j)                               (14)
 
-over the L control steps of one execution; learning stops once e_p < e_c. The paper gives no
-value for e_c: here it is a mean error per step, e_c = L * mean_error_m, so one setting
-serves movements of any duration (``learner.LearningConfig``).
+over the L control steps of one execution. The paper learns until e_p < e_c (``learner.py``
+decides it on an execution with the TP fixed). The paper gives no value for e_c: here it is
+a mean error per step, e_c = L * mean_error_m (``learner.LearningConfig``), so it grows with
+the movement's length L.
 """
 
 from __future__ import annotations
