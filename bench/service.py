@@ -56,7 +56,7 @@ def serving_process(
 ) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
     """As :func:`serving`, and the server's process too."""
     port = free_port()
-    command = [sys.executable, "-m", "server.cli", "serve", "--port", str(port)]
+    command = [sys.executable, "-m", "server.cli.main", "serve", "--port", str(port)]
     server = subprocess.Popen(
         [*command, "--database-url", database_url, "--viewer-port", str(viewer_port)],
         stdout=subprocess.DEVNULL,

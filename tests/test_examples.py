@@ -41,7 +41,7 @@ def service(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, str
         # A key once the service has made the schema: from now on every request needs one.
         command = ["keys", "create", "--role", "writer", "--name", "examples"]
         created = subprocess.run(
-            [sys.executable, "-m", "server.cli", *command, "--database-url", url],
+            [sys.executable, "-m", "server.cli.main", *command, "--database-url", url],
             capture_output=True,
             text=True,
             check=True,

@@ -38,7 +38,9 @@ NEEDS: dict[str, tuple[str, ...]] = {
     "cmpdb/": (),
     "server/__init__.py": (),
     "server/extras.py": (),
-    "server/cli_main.py": (),  # the console script: says what to install
+    "server/cli/__init__.py": (),  # imports nothing: server.cli.main loads without typer
+    "server/cli/main.py": (),  # the console script: says what to install
+    "server/cli/__main__.py": (),  # python -m server.cli: the same
     "server/learning/": (),
     "server/": ("server",),
     "db/": ("server",),
@@ -267,7 +269,7 @@ def _without(absent: set[str], code: str) -> subprocess.CompletedProcess[str]:
 @pytest.mark.parametrize(
     ("extra", "absent", "code"),
     [
-        ("server", {"typer"}, "import server.cli"),
+        ("server", {"typer"}, "import server.cli.app"),
         ("server", {"httpx"}, "import cmpdb; cmpdb.CmpdbClient"),
         ("team", {"procrastinate"}, "import server.jobs.distributed"),
         ("team", {"psycopg"}, "from db.engine import Database; Database.connect(URL)"),
@@ -284,14 +286,14 @@ def test_a_missing_extra_is_named(extra: str, absent: set[str], code: str) -> No
 
 
 def test_the_command_without_the_server_extra_says_what_to_install() -> None:
-    done = _without({"typer"}, "from server.cli_main import main\nmain()")
+    done = _without({"typer"}, "from server.cli.main import main\nmain()")
     assert done.returncode == 1
     assert done.stderr == (
         "cmpdb: the cmpdb command needs 'typer', from cmpdb's [server] extra: "
         "pip install 'cmpdb[server]' (in a checkout: pip install -e '.[server]')\n"
     )
     (script,) = PROJECT["scripts"].values()
-    assert script == "server.cli_main:main"
+    assert script == "server.cli.main:main"
 
 
 def test_serve_without_the_viewer_extra_starts_the_view_off() -> None:

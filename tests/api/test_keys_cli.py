@@ -6,7 +6,7 @@ from fastapi.testclient import TestClient
 from typer.testing import CliRunner
 
 from server.api.main import create_app
-from server.cli import app as cli
+from server.cli.app import app as cli
 from server.settings import Settings
 from tests.utils import serving_in_thread
 

@@ -18,7 +18,7 @@ from typer.testing import CliRunner
 from db.engine import Database
 from db.migrate import alembic_config
 from server.api.main import create_app
-from server.cli import app as cli
+from server.cli.app import app as cli
 from server.learning.errors import InvalidInputError, ModelUnavailableError
 from server.learning.robots import load_robot
 from server.settings import Settings

@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 from db.models import Role
 from server import access
 from server.api.main import create_app
-from server.cli import app
+from server.cli.app import app
 from server.settings import Settings
 from tests.client.conftest import serving
 from tests.utils import cheap_key_hasher, keyed_database

@@ -14,9 +14,9 @@ import typer
 from rich.console import Console
 
 from server import __version__
-from server.cli import app
-from server.cli_db import head_revision
-from server.cli_progress import executions
+from server.cli.app import app
+from server.cli.local.db import head_revision
+from server.cli.progress import executions
 from tests.cli.conftest import failed_cleanly, invoke
 
 
@@ -45,7 +45,7 @@ def test_db_current_and_downgrade(tmp_path: Path) -> None:
 
 def test_help_does_not_import_mujoco() -> None:
     code = (
-        "import sys; from typer.testing import CliRunner; from server.cli import app; "
+        "import sys; from typer.testing import CliRunner; from server.cli.app import app; "
         "r = CliRunner().invoke(app, ['--help']); assert r.exit_code == 0, r.output; "
         "print('mujoco' in sys.modules)"
     )
@@ -98,3 +98,12 @@ def test_a_worker_on_sqlite_is_refused_before_it_creates_anything(tmp_path: Path
     refused = invoke("worker", "--database-url", f"sqlite:///{path}", "--burst")
     assert failed_cleanly(refused) and "PostgreSQL queue" in refused.output
     assert not path.exists()
+
+
+def test_python_m_runs_the_command_as_the_script_does() -> None:
+    for module in ("server.cli", "server.cli.main"):  # __main__.py, and main.py itself
+        done = subprocess.run(
+            [sys.executable, "-m", module, "--version"], capture_output=True, text=True, timeout=60
+        )
+        assert done.returncode == 0, done.stderr
+        assert done.stdout == f"cmpdb {__version__}\n"

@@ -1,4 +1,4 @@
-"""docker/compose.yaml agrees with Settings (server/settings.py) and the CLI (server/cli.py).
+"""docker/compose.yaml agrees with Settings (server/settings.py) and the CLI (server/cli/).
 
 No container engine runs here, so the file is read as compose reads it and every service's
 command, environment, ports, health check and URLs are checked against the code; `docker
@@ -16,7 +16,7 @@ import pytest
 import typer.main
 
 from server.api.routes import health
-from server.cli import app
+from server.cli.app import app
 from server.settings import Settings
 from tests.deploy.compose_check import (
     COMPOSE_PATH,

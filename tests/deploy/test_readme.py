@@ -9,7 +9,7 @@ import pytest
 import typer.main
 
 from server.api.routes import cmps, health
-from server.cli import app
+from server.cli.app import app
 from tests.deploy.compose_check import (
     COMPOSE_PATH,
     ROOT,

@@ -20,7 +20,7 @@ def test_serve_logs_json_with_request_and_job_ids(tmp_path) -> None:
     port = free_port()
     log_path = tmp_path / "serve.log"
     env = {**os.environ, "CMPDB_LOG_JSON": "true", "CMPDB_JOB_WORKERS": "1"}
-    command = [sys.executable, "-m", "server.cli", "serve", "--port", str(port)]
+    command = [sys.executable, "-m", "server.cli.main", "serve", "--port", str(port)]
     command += ["--database-url", f"sqlite:///{tmp_path / 'log.sqlite3'}", "--viewer-port", "0"]
     with log_path.open("wb") as log_file:
         server = subprocess.Popen(command, env=env, stdout=log_file, stderr=subprocess.STDOUT)

@@ -63,7 +63,7 @@ def service(tmp_path) -> Iterator[Service]:
     """`cmpdb serve` on 127.0.0.1 with free ports; its whole process group is killed after."""
     api_port, viewer_port = free_port(), free_port()
     cmpdb = Path(sys.executable).with_name("cmpdb")
-    command = [str(cmpdb)] if cmpdb.exists() else [sys.executable, "-m", "server.cli"]
+    command = [str(cmpdb)] if cmpdb.exists() else [sys.executable, "-m", "server.cli.main"]
     command += ["serve", "--host", "127.0.0.1", "--port", str(api_port)]
     command += ["--database-url", f"sqlite:///{tmp_path / 'e2e.sqlite3'}"]
     command += ["--viewer-port", str(viewer_port)]

@@ -69,7 +69,7 @@ def _queue_rows(url: str) -> list[dict[str, Any]]:
 
 
 def _start_worker(url: str, log_path: Path) -> subprocess.Popen[bytes]:
-    command = [sys.executable, "-m", "server.cli", "worker", "--database-url", url, "--burst"]
+    command = [sys.executable, "-m", "server.cli.main", "worker", "--database-url", url, "--burst"]
     with log_path.open("wb") as log:
         return subprocess.Popen(command, cwd=REPO_ROOT, stdout=log, stderr=subprocess.STDOUT)
 

@@ -85,7 +85,7 @@ def _job_row(url: str, job_id: int) -> tuple[str, list[str]]:
 
 
 def _worker(url: str, log_path: Path) -> subprocess.Popen[bytes]:
-    command = [sys.executable, "-m", "server.cli", "worker", "--database-url", url]
+    command = [sys.executable, "-m", "server.cli.main", "worker", "--database-url", url]
     with log_path.open("wb") as log:
         return subprocess.Popen(
             command, cwd=REPO_ROOT, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
@@ -142,7 +142,7 @@ def test_team_mode_takes_over_the_job_of_a_killed_worker(fresh_db_url, tmp_path)
 def test_embedded_mode_resumes_a_job_after_kill_9(tmp_path) -> None:
     url = f"sqlite:///{tmp_path / 'crash.sqlite3'}"
     port = free_port()
-    command = [sys.executable, "-m", "server.cli", "serve", "--port", str(port)]
+    command = [sys.executable, "-m", "server.cli.main", "serve", "--port", str(port)]
     command += ["--database-url", url, "--viewer-port", "0"]
     base = f"http://127.0.0.1:{port}/api/v1"
     import httpx

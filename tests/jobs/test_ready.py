@@ -38,7 +38,7 @@ def test_team_mode_is_ready_only_with_a_live_worker(fresh_db_url) -> None:
         waiting = client.get("/api/v1/ready")
         assert waiting.status_code == 503
         assert "no live `cmpdb worker`" in waiting.json()["checks"]["jobs"]["detail"]
-        command = [sys.executable, "-m", "server.cli", "worker", "--database-url", url]
+        command = [sys.executable, "-m", "server.cli.main", "worker", "--database-url", url]
         worker = subprocess.Popen(
             command,
             cwd=REPO_ROOT,

@@ -20,7 +20,7 @@ def test_viewer_command_serves_until_sigterm(tmp_path) -> None:
     upgrade(database.engine)  # in compose the API migrates; the viewer only reads
     database.close()
     port = free_port()
-    command = [sys.executable, "-m", "server.cli", "viewer", "--host", "127.0.0.1"]
+    command = [sys.executable, "-m", "server.cli.main", "viewer", "--host", "127.0.0.1"]
     command += ["--port", str(port), "--database-url", url]
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     try:

@@ -1,27 +1,15 @@
-"""The ``cmpdb`` command (typer)."""
+"""``cmpdb serve``: the REST service (what ``make run`` calls)."""
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, Annotated
 
-from server.extras import needs
-
-with needs("server", "the cmpdb command"):
-    import typer
-    from rich.console import Console
-
-from server.cli_db import register as register_db
-from server.cli_jobs import register as register_jobs
-from server.cli_keys import register as register_keys
-from server.cli_learning import register as register_learning
-from server.cli_remote import register as register_remote
-from server.cli_root import register as register_root
-from server.cli_viewer import register as register_viewer
+import typer
+from rich.console import Console
 
 if TYPE_CHECKING:
     from server.settings import Settings
 
-app = typer.Typer(help="cmpdb: learn, store and generalize Compliant Movement Primitives.")
 console = Console()
 LogLevelOpt = Annotated[
     str | None,
@@ -33,7 +21,6 @@ LogJsonOpt = Annotated[
 ]
 
 
-@app.command()
 def serve(
     host: Annotated[str | None, typer.Option(help="Interface to bind.")] = None,
     port: Annotated[int | None, typer.Option(help="API port.")] = None,
@@ -97,39 +84,3 @@ def _check_access_or_exit(settings: Settings) -> None:
         raise typer.Exit(2) from None
     finally:
         database.close()
-
-
-db_app = typer.Typer(help="The CMP database: schema migrations.")
-app.add_typer(db_app, name="db")
-
-
-@db_app.command("upgrade")
-def db_upgrade(
-    database_url: Annotated[str | None, typer.Option(help="SQLAlchemy database URL.")] = None,
-    revision: Annotated[str, typer.Option(help="Alembic revision to reach.")] = "head",
-) -> None:
-    """Bring the database schema up to date (the service also does it at start)."""
-    from db.engine import Database
-    from db.migrate import current_revision, upgrade
-    from server.settings import Settings, redacted_url
-
-    settings = Settings(database_url=database_url) if database_url else Settings()
-    database = Database.connect(settings.database_url)
-    try:
-        upgrade(database.engine, revision)
-        reached = current_revision(database.engine)
-        console.print(f"database {redacted_url(settings.database_url)} at revision {reached}")
-    finally:
-        database.close()
-
-
-register_learning(app)
-register_keys(app)
-register_jobs(app)
-register_viewer(app)
-register_remote(app)  # after register_learning: its learn runs the local one too
-register_db(db_app)
-register_root(app)
-
-if __name__ == "__main__":
-    app()

@@ -1,22 +1,24 @@
-"""``cmpdb learn``: locally (a minimum-jerk reach, ``server.cli_learning``) or, with
-``--cmp ID``, as a learn job of a service. One command, as the issue names it: the options of
-the other mode are refused, not ignored."""
+"""``cmpdb learn``: locally (a minimum-jerk reach, ``server.cli.local.learn``) or, with
+``--cmp ID``, as a learn job of a service (``server.cli.remote.learn``). One command, as the
+issue names it: the options of the other mode are refused, not ignored."""
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
-from server.cli_remote import (
+from server.cli.local.errors import friendly
+from server.cli.local.learn import learn_reach
+from server.cli.remote.client import fail
+from server.cli.remote.learn import learn_job
+from server.cli.remote.options import (
     ApiKeyOpt,
     ECOpt,
     FreeSpaceOpt,
     JsonOpt,
     UrlOpt,
     WatchOpt,
-    fail,
-    submit,
 )
 
 _LOCAL_ONLY = ("robot", "offset", "duration", "mean_error_mm")
@@ -65,19 +67,30 @@ def learn(
         stray = [name for name in _REMOTE_ONLY if name in given]
         if stray:
             fail(f"{_flags(stray)} need --cmp (a job of the service)")
-        from server.cli_learning import friendly, learn_command
-
-        local = {
-            key: given[key] for key in (*_LOCAL_ONLY, "engine", "max_iterations") if key in given
-        }
-        return friendly(learn_command)(**local)
+        local: dict[str, Any] = {
+            "robot": robot,
+            "offset_m": offset,
+            "engine": engine,
+            "duration_s": duration,
+            "mean_error_mm": mean_error_mm,
+            "max_iterations": max_iterations,
+        }  # those left out: learn_reach's defaults
+        return friendly(learn_reach)(**{k: v for k, v in local.items() if v is not None})
     stray = [name for name in _LOCAL_ONLY if name in given]
     if stray:
         fail(f"{_flags(stray)} are for a local learn; a job learns the stored CMP's movement")
-    options = {"init": init, "e_c": e_c, "max_iterations": max_iterations, "engine": engine}
-    options["learn_in_contact"] = False if free_space_only else None
-    body = {"type": "learn", "cmp_id": cmp}
-    submit(body, options, watch=watch, url=url, api_key=api_key, as_json=as_json)
+    learn_job(
+        cmp,
+        init=init,
+        e_c=e_c,
+        max_iterations=max_iterations,
+        engine=engine,
+        free_space_only=free_space_only,
+        watch=watch,
+        url=url,
+        api_key=api_key,
+        as_json=as_json,
+    )
     return None
 
 

@@ -1,27 +1,21 @@
-"""``cmpdb learn`` and ``cmpdb reproduce``: run the learning core from a terminal."""
+"""``cmpdb reproduce reach|expand|beyond|hammer|all``: the paper's experiments, figures and
+JSON, run by the learning core in this process."""
 
 from __future__ import annotations
 
-import functools
-from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, ParamSpec
+from typing import Annotated
 
 import numpy as np
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from server.cli_progress import executions
-from server.learning.errors import CmpError
+from server.cli.local.errors import friendly
+from server.cli.progress import executions
 
-if TYPE_CHECKING:
-    from server.learning.learner import IterationLog
-
-P = ParamSpec("P")
 console = Console()
-reproduce_app = typer.Typer(help="Reproduce the paper's experiments (figures + JSON).")
 
 EngineOpt = Annotated[
     str,
@@ -29,72 +23,6 @@ EngineOpt = Annotated[
 ]
 
 
-def register(app: typer.Typer) -> None:
-    app.command("learn")(friendly(learn_command))
-    app.add_typer(reproduce_app, name="reproduce")
-
-
-def friendly(command: Callable[P, None]) -> Callable[P, None]:
-    """Bad input or a missing model ends the command with its message, not a traceback."""
-
-    @functools.wraps(command)
-    def run(*args: P.args, **kwargs: P.kwargs) -> None:
-        try:
-            command(*args, **kwargs)
-        except CmpError as exc:
-            console.print(f"[red]error:[/red] {exc}")
-            raise typer.Exit(code=2) from None
-
-    return run
-
-
-def learn_command(
-    robot: Annotated[str, typer.Option(help="Robot of the registry.")] = "coman_arm",
-    offset: Annotated[
-        tuple[float, float, float], typer.Option(help="Goal offset DX DY DZ (m) from home.")
-    ] = (0.14, 0.0, 0.0),
-    engine: EngineOpt = "exact",
-    duration: Annotated[float, typer.Option(help="Movement duration tau (s).")] = 1.0,
-    mean_error_mm: Annotated[float, typer.Option(help="e_c as a mean error (mm).")] = 1.0,
-    max_iterations: Annotated[int, typer.Option(help="Learning iterations at most.")] = 15,
-) -> None:
-    """Learn the TP of one minimum-jerk reach under low-gain impedance control."""
-    # Imported here: `cmpdb --help` must not load MuJoCo.
-    from server.learning.learner import LearningConfig, learn
-    from server.learning.protocols.setup import make_engine, plans_for, reach_dmp
-    from server.learning.robots import load_robot
-
-    arm = load_robot(robot)
-    plans = plans_for(arm, [reach_dmp(arm, np.array(offset), duration)])
-    config = LearningConfig(mean_error_m=mean_error_mm * 1e-3, max_iterations=max_iterations)
-    columns = (
-        TextColumn("{task.description}"),
-        BarColumn(),
-        TextColumn("{task.fields[info]}"),
-        TimeElapsedColumn(),
-    )
-    with Progress(*columns, console=console) as progress:
-        task = progress.add_task("learning", total=max_iterations, info="")
-
-        def on_iteration(_: int, iteration: int, log: IterationLog) -> None:
-            info = f"it {iteration}: mean {log.mean_error_m * 1e3:.2f} mm, e_p {log.e_p:.3f} m"
-            progress.update(task, advance=1, info=info)
-
-        with make_engine(arm, engine) as sim:
-            (result,) = learn(sim, plans, config=config, iter_callback=on_iteration)
-    console.print(
-        f"{result.stop_reason}; learning iterations {result.iterations}, "
-        f"executions {result.executions}"
-    )
-    console.print(
-        f"mean error {result.trace[0].mean_error_m * 1e3:.2f} mm -> "
-        f"{result.final.mean_error_m * 1e3:.3f} mm (max {result.final.max_error_m * 1e3:.3f} mm)"
-    )
-    if not result.converged:
-        raise typer.Exit(code=1)
-
-
-@reproduce_app.command("reach")
 @friendly
 def reproduce_reach(
     out: Annotated[Path, typer.Option(help="Output folder.")],
@@ -128,7 +56,6 @@ def reproduce_reach(
         console.print(f"wrote {path}")
 
 
-@reproduce_app.command("expand")
 @friendly
 def reproduce_expand(
     out: Annotated[Path, typer.Option(help="Output folder.")],
@@ -159,7 +86,6 @@ def reproduce_expand(
         console.print(f"wrote {path}")
 
 
-@reproduce_app.command("beyond")
 @friendly
 def reproduce_beyond(
     out: Annotated[Path, typer.Option(help="Output folder.")],
@@ -191,7 +117,6 @@ def reproduce_beyond(
     console.print(f"wrote {path}")
 
 
-@reproduce_app.command("hammer")
 @friendly
 def reproduce_hammer(
     out: Annotated[Path, typer.Option(help="Output folder.")],
@@ -231,7 +156,6 @@ def reproduce_hammer(
         console.print(f"wrote {path}")
 
 
-@reproduce_app.command("all")
 @friendly
 def reproduce_all(
     out: Annotated[Path, typer.Option(help="Output folder: index.html, report.md, <robot>/.")],

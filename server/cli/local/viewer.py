@@ -17,10 +17,6 @@ from rich.console import Console
 console = Console()
 
 
-def register(app: typer.Typer) -> None:
-    app.command("viewer")(viewer)
-
-
 def viewer(
     host: Annotated[
         str | None, typer.Option(help="Interface to bind (default: CMPDB_HOST or 127.0.0.1).")

@@ -10,10 +10,6 @@ from rich.console import Console
 console = Console()
 
 
-def register(app: typer.Typer) -> None:
-    app.command("worker")(worker)
-
-
 def worker(
     database_url: Annotated[
         str | None, typer.Option(help="PostgreSQL URL (default: CMPDB_DATABASE_URL).")

@@ -1,5 +1,6 @@
-"""What ``cmpdb`` itself adds to its commands: ``--version``, and a last resort that ends
-any command's unexpected error with its message instead of a traceback."""
+"""What ``cmpdb`` itself adds to its commands: ``--version`` (the app's callback, ``root``),
+and ``last_resort``, which app.py wraps around every command as it registers it: an
+unexpected error ends with its message instead of a traceback."""
 
 from __future__ import annotations
 
@@ -12,12 +13,6 @@ import click
 import typer
 from rich.console import Console
 from typer.exceptions import TyperException
-
-
-def register(app: typer.Typer) -> None:
-    """Call after every other ``register``: it guards the commands registered so far."""
-    app.callback()(root)
-    _guard(app)
 
 
 def _print_version(value: bool) -> None:
@@ -39,16 +34,7 @@ def root(
     """cmpdb: learn, store and generalize Compliant Movement Primitives."""
 
 
-def _guard(app: typer.Typer) -> None:
-    for command in app.registered_commands:
-        if command.callback is not None:
-            command.callback = _last_resort(command.callback)
-    for group in app.registered_groups:
-        if group.typer_instance is not None:
-            _guard(group.typer_instance)
-
-
-def _last_resort(command: Callable[..., Any]) -> Callable[..., Any]:
+def last_resort(command: Callable[..., Any]) -> Callable[..., Any]:
     """``error: <type>: <message>`` and exit status 1 (CMPDB_TRACEBACK=1: the traceback)."""
 
     @functools.wraps(command)

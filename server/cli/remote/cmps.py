@@ -11,12 +11,12 @@ from rich.markup import escape
 from rich.table import Table
 from rich.text import Text
 
-from server.cli_remote import ApiKeyOpt, JsonOpt, UrlOpt, connect, console, fail, print_json
+from server.cli.remote.client import connect, console, fail, print_json
+from server.cli.remote.options import ApiKeyOpt, JsonOpt, UrlOpt
 
 if TYPE_CHECKING:
     from server.api.schemas.cmps import CmpPublic, CmpStatusName
 
-cmps_app = typer.Typer(help="CMPs of a service: list, show, export, import, delete.")
 CmpIdArg = Annotated[int, typer.Argument(help="The CMP's id.")]
 
 
@@ -24,7 +24,6 @@ def _mm(value_m: float | None) -> str:
     return "" if value_m is None else f"{value_m * 1e3:.3f}"
 
 
-@cmps_app.command("list")
 def list_cmps(
     robot: Annotated[str | None, typer.Option(help="Only this robot's CMPs.")] = None,
     status: Annotated[str | None, typer.Option(help="Only untrained or learned ones.")] = None,
@@ -53,7 +52,6 @@ def list_cmps(
     return None
 
 
-@cmps_app.command("show")
 def show(
     cmp_id: CmpIdArg, url: UrlOpt = None, api_key: ApiKeyOpt = None, as_json: JsonOpt = False
 ) -> None:
@@ -86,7 +84,6 @@ def _describe(cmp: CmpPublic) -> None:
     console.print(table)
 
 
-@cmps_app.command("export")
 def export(
     cmp_id: CmpIdArg,
     out: Annotated[Path | None, typer.Option(help="File to write (default: stdout).")] = None,
@@ -107,7 +104,6 @@ def export(
     console.print(f"wrote {escape(str(out))}")
 
 
-@cmps_app.command("import")
 def import_cmp(
     file: Annotated[Path, typer.Argument(help="A JSON file written by `cmps export`.")],
     url: UrlOpt = None,
@@ -129,7 +125,6 @@ def import_cmp(
     return None
 
 
-@cmps_app.command("delete")
 def delete(
     cmp_id: CmpIdArg,
     version: Annotated[

@@ -8,7 +8,11 @@ from server.extras import MissingExtraError
 
 def main() -> None:
     try:
-        from server.cli import app
+        from server.cli.app import app
     except MissingExtraError as exc:
         raise SystemExit(f"cmpdb: {exc}") from None
     app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,4 +1,5 @@
-"""``cmpdb db current`` and ``cmpdb db downgrade``: where the schema is, and going back."""
+"""``cmpdb db upgrade|current|downgrade``: bring the schema up to date, say where it is, and
+go back."""
 
 from __future__ import annotations
 
@@ -17,11 +18,6 @@ errors = Console(stderr=True)
 DatabaseUrlOpt = Annotated[
     str | None, typer.Option(help="SQLAlchemy database URL (default: CMPDB_DATABASE_URL).")
 ]
-
-
-def register(db_app: typer.Typer) -> None:
-    db_app.command("current")(current)
-    db_app.command("downgrade")(downgrade)
 
 
 @contextmanager
@@ -45,6 +41,27 @@ def _database(database_url: str | None) -> Iterator[tuple[Database, str]]:
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         errors.print(f"error: {shown}: {message}", style="red", markup=False)
         raise typer.Exit(1) from None
+
+
+def upgrade(
+    database_url: Annotated[str | None, typer.Option(help="SQLAlchemy database URL.")] = None,
+    revision: Annotated[str, typer.Option(help="Alembic revision to reach.")] = "head",
+) -> None:
+    """Bring the database schema up to date (the service also does it at start)."""
+    # Not through _database: a bad URL ends as any unexpected error does (root.last_resort).
+    from db.engine import Database
+    from db.migrate import current_revision
+    from db.migrate import upgrade as migrate_up
+    from server.settings import Settings, redacted_url
+
+    settings = Settings(database_url=database_url) if database_url else Settings()
+    database = Database.connect(settings.database_url)
+    try:
+        migrate_up(database.engine, revision)
+        reached = current_revision(database.engine)
+        console.print(f"database {redacted_url(settings.database_url)} at revision {reached}")
+    finally:
+        database.close()
 
 
 def head_revision() -> str | None:

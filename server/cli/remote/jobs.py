@@ -1,4 +1,5 @@
-"""``cmpdb jobs list|show|watch|cancel|resume``: the learning jobs of a service.
+"""``cmpdb jobs list|show|watch|cancel|resume``: the learning jobs of a service, and
+``submit``, which ``learn --cmp`` and ``expand`` create their job with.
 
 ``watch`` follows the job's Server-Sent Events: a progress bar of its executions with the
 latest e_p (eq. 14) and mean error, then one summary line.
@@ -6,7 +7,8 @@ latest e_p (eq. 14) and mean error, then one summary line.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Annotated
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.progress import (
@@ -20,13 +22,13 @@ from rich.progress import (
 from rich.table import Table
 from rich.text import Text
 
-from server.cli_remote import ApiKeyOpt, JsonOpt, UrlOpt, connect, console, errors, print_json
+from server.cli.remote.client import connect, console, errors, print_json
+from server.cli.remote.options import ApiKeyOpt, JsonOpt, UrlOpt
 
 if TYPE_CHECKING:
     from server.api.schemas.jobs import JobPublic, JobStatusName
     from server.client import CmpdbClient
 
-jobs_app = typer.Typer(help="Learning jobs of a service: list, show, watch, cancel, resume.")
 JobIdArg = Annotated[int, typer.Argument(help="The job's id.")]
 #: What the service's learner allows per query when a job names no max_iterations.
 _DEFAULT_MAX_ITERATIONS = 15
@@ -36,7 +38,6 @@ def _last_e_p(job: JobPublic) -> str:
     return f"{job.e_p[-1]:.5f}" if job.e_p else ""
 
 
-@jobs_app.command("list")
 def list_jobs(
     status: Annotated[
         str | None, typer.Option(help="Only jobs in this status (e.g. running, failed).")
@@ -64,7 +65,6 @@ def list_jobs(
     return None
 
 
-@jobs_app.command("show")
 def show(
     job_id: JobIdArg, url: UrlOpt = None, api_key: ApiKeyOpt = None, as_json: JsonOpt = False
 ) -> None:
@@ -95,13 +95,33 @@ def _summary(job: JobPublic) -> str:
     return line
 
 
-@jobs_app.command("watch")
 def watch(
     job_id: JobIdArg, url: UrlOpt = None, api_key: ApiKeyOpt = None, as_json: JsonOpt = False
 ) -> None:
     """Follow a job live (its event stream) until it ends; exit 1 unless it succeeded."""
     with connect(url, api_key) as client:
         watch_job(client, job_id, as_json=as_json)
+
+
+def submit(
+    body: dict[str, Any],
+    options: Mapping[str, object],
+    *,
+    watch: bool,
+    url: str | None,
+    api_key: str | None,
+    as_json: bool,
+) -> None:
+    """Create the job of ``body`` plus the ``options`` given; print its id, or watch it."""
+    body.update({key: value for key, value in options.items() if value is not None})
+    with connect(url, api_key) as client:
+        accepted = client.create_job(body)
+        if as_json and not watch:
+            return print_json(accepted)
+        (errors if as_json else console).print(f"job {accepted.id} {accepted.status}")
+        if watch:
+            watch_job(client, accepted.id, as_json=as_json)
+    return None
 
 
 def watch_job(client: CmpdbClient, job_id: int, *, as_json: bool = False) -> None:
@@ -152,7 +172,6 @@ def _planned(job: JobPublic) -> int:
     return (limit + 1) * max(1, len(job.params.get("queries") or [None]))
 
 
-@jobs_app.command("cancel")
 def cancel(job_id: JobIdArg, url: UrlOpt = None, api_key: ApiKeyOpt = None) -> None:
     """Cancel a job: a queued one at once, a running one within one execution."""
     with connect(url, api_key) as client:
@@ -160,7 +179,6 @@ def cancel(job_id: JobIdArg, url: UrlOpt = None, api_key: ApiKeyOpt = None) -> N
     console.print(f"job {accepted.id} {accepted.status}")
 
 
-@jobs_app.command("resume")
 def resume(
     job_id: JobIdArg,
     watch: Annotated[bool, typer.Option("--watch", help="Follow the job until it ends.")] = False,

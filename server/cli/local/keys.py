@@ -1,4 +1,4 @@
-"""``cmpdb keys create|list|revoke`` and ``cmpdb audit``: access control on the database.
+"""``cmpdb keys create|list|revoke``: the API keys of a database (team mode).
 
 They work on the database directly, as ``cmpdb db upgrade`` does: whoever can reach the
 database is its administrator, and this is how the first key of a deployment is made.
@@ -9,29 +9,23 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 from rich.console import Console
 from rich.table import Table
-from rich.text import Text
 
 from db.engine import Database
+from server.cli.output import data_row
 
 console = Console()
-keys_app = typer.Typer(help="API keys (team mode): create, list, revoke.")
 DatabaseUrlOpt = Annotated[
     str | None, typer.Option(help="SQLAlchemy database URL (default: CMPDB_DATABASE_URL).")
 ]
 
 
-def register(app: typer.Typer) -> None:
-    app.add_typer(keys_app, name="keys")
-    app.command("audit")(audit)
-
-
 @contextmanager
-def _database(database_url: str | None, *, create: bool = True) -> Iterator[Database]:
+def open_database(database_url: str | None, *, create: bool = True) -> Iterator[Database]:
     """The database, migrated; ``create=False``: a missing SQLite file is an error (a read
     must not leave an empty database behind)."""
     from db.migrate import upgrade
@@ -56,7 +50,6 @@ def _fail(message: str) -> typer.Exit:
     return typer.Exit(1)
 
 
-@keys_app.command("create")
 def create(
     name: Annotated[str, typer.Option(help="Unique name: who holds the key.")],
     role: Annotated[str, typer.Option(help="reader, writer or admin.")],
@@ -75,7 +68,7 @@ def create(
     except ValidationError as exc:
         problems = "; ".join(f"--{e['loc'][0]}: {e['msg']}" for e in exc.errors())
         raise _fail(f"cmpdb keys create: {problems}") from None
-    with _database(database_url) as database:
+    with open_database(database_url) as database:
         try:
             with database.transaction() as session:
                 key, _ = create_key(
@@ -87,22 +80,20 @@ def create(
     print(key)  # plain stdout, no wrapping: KEY=$(cmpdb keys create ... | tail -n 1)
 
 
-@keys_app.command("list")
 def list_keys(database_url: DatabaseUrlOpt = None) -> None:
     """Every key, revoked ones included (never the keys themselves)."""
     from db.repository.access import list_keys as all_keys
 
-    with _database(database_url) as database, database.read() as session:
+    with open_database(database_url) as database, database.read() as session:
         records = all_keys(session)
     table = Table("id", "name", "role", "created", "by", "revoked")
     for r in records:
         revoked = r.revoked_at.isoformat(timespec="seconds") if r.revoked_at else ""
         created = r.created_at.isoformat(timespec="seconds")
-        _row(table, r.id, r.name, r.role, created, r.created_by, revoked)
+        data_row(table, r.id, r.name, r.role, created, r.created_by, revoked)
     console.print(table)
 
 
-@keys_app.command("revoke")
 def revoke(
     key: Annotated[str, typer.Argument(help="The key's name or id.")],
     database_url: DatabaseUrlOpt = None,
@@ -112,7 +103,7 @@ def revoke(
     from db.repository.access import revoke_key
     from server.access import cli_actor
 
-    with _database(database_url) as database:
+    with open_database(database_url) as database:
         try:
             with database.transaction() as session:
                 record = revoke_key(session, name_or_id=key, actor=cli_actor())
@@ -120,41 +111,3 @@ def revoke(
         except RecordNotFoundError as exc:
             raise _fail(f"cmpdb keys revoke: {exc}") from None
     console.print(f"key {name!r} revoked", markup=False)
-
-
-def audit(
-    limit: Annotated[int, typer.Option(min=1, help="How many events, newest first.")] = 50,
-    database_url: DatabaseUrlOpt = None,
-    url: Annotated[
-        str | None,
-        typer.Option(
-            "--url",
-            envvar="CMPDB_URL",
-            help="Read GET /api/v1/audit of the service here (an admin key) instead of a database.",
-        ),
-    ] = None,
-    api_key: Annotated[
-        str | None, typer.Option("--api-key", envvar="CMPDB_API_KEY", help="An admin key.")
-    ] = None,
-) -> None:
-    """Who created or revoked keys and deleted CMPs, and when: from the database
-    (--database-url, CMPDB_DATABASE_URL), or from the service at --url (CMPDB_URL)."""
-    if url is not None and database_url is None:
-        from server.cli_remote import connect
-
-        with connect(url, api_key) as client:
-            events: list[Any] = list(client.list_audit(limit=limit).data)
-    else:
-        from db.repository.access import list_events
-
-        with _database(database_url, create=False) as database, database.read() as session:
-            events = list(list_events(session, limit=limit))
-    table = Table("id", "at", "actor", "action", "target", "detail")
-    for e in events:
-        detail = ", ".join(f"{k}={v}" for k, v in e.detail.items())
-        _row(table, e.id, e.at.isoformat(timespec="seconds"), e.actor, e.action, e.target, detail)
-    console.print(table)
-
-
-def _row(table: Table, *cells: object) -> None:
-    table.add_row(*(Text(str(cell)) for cell in cells))  # names are data, not rich markup

@@ -1,0 +1,95 @@
+"""The ``cmpdb`` typer app. Every command and group is registered here, in the two lists
+below, in the order ``cmpdb --help`` shows them (the commands, then the groups).
+
+Each command is wrapped in ``root.last_resort`` as it is registered: no registration depends
+on the place of another.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from server.extras import needs
+
+with needs("server", "the cmpdb command"):
+    import typer
+
+from server.cli import learn
+from server.cli.local import audit, db, keys, reproduce, serve, viewer, worker
+from server.cli.remote import cmps, expand, generalize, jobs, robots
+from server.cli.root import last_resort, root
+
+Command = Callable[..., Any]
+
+COMMANDS: dict[str, Command] = {
+    "serve": serve.serve,
+    "audit": audit.audit,
+    "worker": worker.worker,
+    "viewer": viewer.viewer,
+    "learn": learn.learn,  # here, or with --cmp as a job of a service
+    "robots": robots.robots,
+    "generalize": generalize.generalize,
+    "expand": expand.expand,
+}
+#: Each group: its help line and its commands.
+GROUPS: dict[str, tuple[str, dict[str, Command]]] = {
+    "db": (
+        "The CMP database: schema migrations.",
+        {"upgrade": db.upgrade, "current": db.current, "downgrade": db.downgrade},
+    ),
+    "reproduce": (
+        "Reproduce the paper's experiments (figures + JSON).",
+        {
+            "reach": reproduce.reproduce_reach,
+            "expand": reproduce.reproduce_expand,
+            "beyond": reproduce.reproduce_beyond,
+            "hammer": reproduce.reproduce_hammer,
+            "all": reproduce.reproduce_all,
+        },
+    ),
+    "keys": (
+        "API keys (team mode): create, list, revoke.",
+        {"create": keys.create, "list": keys.list_keys, "revoke": keys.revoke},
+    ),
+    "cmps": (
+        "CMPs of a service: list, show, export, import, delete.",
+        {
+            "list": cmps.list_cmps,
+            "show": cmps.show,
+            "export": cmps.export,
+            "import": cmps.import_cmp,
+            "delete": cmps.delete,
+        },
+    ),
+    "jobs": (
+        "Learning jobs of a service: list, show, watch, cancel, resume.",
+        {
+            "list": jobs.list_jobs,
+            "show": jobs.show,
+            "watch": jobs.watch,
+            "cancel": jobs.cancel,
+            "resume": jobs.resume,
+        },
+    ),
+}
+
+
+def build() -> typer.Typer:
+    """A fresh app of COMMANDS and GROUPS, with ``--version`` (``root``)."""
+    app = typer.Typer(help="cmpdb: learn, store and generalize Compliant Movement Primitives.")
+    app.callback()(root)
+    _register(app, COMMANDS)
+    for name, (help_text, commands) in GROUPS.items():
+        group = typer.Typer(help=help_text)
+        _register(group, commands)
+        app.add_typer(group, name=name)
+    return app
+
+
+def _register(typer_app: typer.Typer, commands: Mapping[str, Command]) -> None:
+    for name, command in commands.items():
+        typer_app.command(name)(last_resort(command))
+
+
+app = build()

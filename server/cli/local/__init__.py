@@ -1,0 +1,1 @@
+"""The commands that need no service: they run the learning core or open the database."""
