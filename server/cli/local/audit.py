@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 from server.cli.local.keys import DatabaseUrlOpt, open_database
-from server.cli.output import data_row
+from server.cli.output import data_row, print_table
 from server.cli.remote.client import connect
 
 console = Console()
@@ -46,4 +46,4 @@ def audit(
         detail = ", ".join(f"{k}={v}" for k, v in e.detail.items())
         at = e.at.isoformat(timespec="seconds")
         data_row(table, e.id, at, e.actor, e.action, e.target, detail)
-    console.print(table)
+    print_table(console, table)

@@ -16,7 +16,7 @@ from rich.console import Console
 from rich.table import Table
 
 from db.engine import Database
-from server.cli.output import data_row
+from server.cli.output import data_row, print_table
 
 console = Console()
 DatabaseUrlOpt = Annotated[
@@ -91,7 +91,7 @@ def list_keys(database_url: DatabaseUrlOpt = None) -> None:
         revoked = r.revoked_at.isoformat(timespec="seconds") if r.revoked_at else ""
         created = r.created_at.isoformat(timespec="seconds")
         data_row(table, r.id, r.name, r.role, created, r.created_by, revoked)
-    console.print(table)
+    print_table(console, table)
 
 
 def revoke(

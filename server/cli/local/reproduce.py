@@ -13,6 +13,7 @@ from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from server.cli.local.errors import friendly
+from server.cli.output import print_table
 from server.cli.progress import executions
 
 console = Console()
@@ -47,7 +48,7 @@ def reproduce_reach(
             f"{target['final_mean_error_m'] * 1e3:.3f}",
             str(target["converged"]),
         )
-    console.print(table)
+    print_table(console, table)
     console.print(
         f"K_p low {data['low_kp']:.0f} N/m; stiff K_p for the same accuracy without TP "
         f"{data['stiff_kp_for_same_accuracy']:.0f} N/m (ratio {data['kp_ratio']:.4f})"
@@ -199,7 +200,7 @@ def reproduce_all(
     table = Table("", "paper", *report.robots, show_lines=True)
     for row in comparison.rows:
         table.add_row(row.label, row.paper, *row.measured)
-    console.print(table)
+    print_table(console, table)
     plural = "es" * (report.workers != 1)
     console.print(f"all: {report.wall_s:.1f} s wall time, {report.workers} worker process{plural}")
     for path in write_all(report, out):

@@ -11,6 +11,7 @@ from rich.markup import escape
 from rich.table import Table
 from rich.text import Text
 
+from server.cli.output import print_table
 from server.cli.remote.client import connect, console, fail, print_json
 from server.cli.remote.options import ApiKeyOpt, JsonOpt, UrlOpt
 
@@ -47,7 +48,7 @@ def list_cmps(
         query = ", ".join(f"{v:g}" for v in cmp.query)
         cells = (cmp.id, cmp.robot, cmp.name, cmp.query_space, query, cmp.status, cmp.version)
         table.add_row(*(Text(str(cell)) for cell in cells), _mm(cmp.mean_error_m))
-    console.print(table)
+    print_table(console, table)
     console.print(f"{len(page.data)} of {page.count} CMPs")
     return None
 
@@ -81,7 +82,7 @@ def _describe(cmp: CmpPublic) -> None:
     }
     for key, value in rows.items():
         table.add_row(key, Text(str(value)))
-    console.print(table)
+    print_table(console, table)
 
 
 def export(

@@ -22,6 +22,7 @@ from rich.progress import (
 from rich.table import Table
 from rich.text import Text
 
+from server.cli.output import print_table
 from server.cli.remote.client import connect, console, errors, print_json
 from server.cli.remote.options import ApiKeyOpt, JsonOpt, UrlOpt
 
@@ -60,7 +61,7 @@ def list_jobs(
         created = job.created_at.isoformat(timespec="seconds")
         cells = (job.id, job.type, job.status, job.iterations_done, _last_e_p(job), cmps, created)
         table.add_row(*(Text(str(cell)) for cell in cells))
-    console.print(table)
+    print_table(console, table)
     console.print(f"{len(page.data)} of {page.count} jobs")
     return None
 
@@ -80,7 +81,7 @@ def show(
             final = "" if q.final_mean_error_m is None else f"{q.final_mean_error_m * 1e3:.3f}"
             cells = (q.index, q.outcome, q.cmp_id or "", q.iterations, final, q.reason or "")
             table.add_row(*(Text(str(cell)) for cell in cells))
-        console.print(table)
+        print_table(console, table)
     return None
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from rich.table import Table
 
+from server.cli.output import print_table
 from server.cli.remote.client import connect, console, print_json
 from server.cli.remote.options import ApiKeyOpt, JsonOpt, UrlOpt
 
@@ -20,5 +21,5 @@ def robots(url: UrlOpt = None, api_key: ApiKeyOpt = None, as_json: JsonOpt = Fal
         table.add_row(
             robot.name, str(robot.dof), " ".join(robot.joint_names), f"{robot.timestep:g}", gains
         )
-    console.print(table)
+    print_table(console, table)
     return None
