@@ -21,6 +21,7 @@ from typing import Any
 from sqlalchemy import Engine, create_engine, event, make_url
 from sqlalchemy.orm import Session, sessionmaker
 
+from server.database_url import unencoded_credentials
 from server.extras import needs
 
 #: How long a SQLite connection waits for another writer's lock [ms].
@@ -37,14 +38,6 @@ PG_POOL_TIMEOUT_S = 10
 
 #: NaN/Inf are not JSON; refusing them here is the last guard before a row is written.
 json_serializer = functools.partial(json.dumps, allow_nan=False, separators=(",", ":"))
-
-
-def unencoded_credentials(url: str) -> bool:
-    """Whether the user name or password of ``url`` holds an unencoded "@", "/", "?" or "#"
-    (before its last "@"), so that no URL parser can tell where the password ends."""
-    rest = url.partition("://")[2]
-    at = rest.rfind("@")
-    return at >= 0 and any(ch in rest[:at] for ch in "@/?#")
 
 
 def make_engine(url: str, **kwargs: Any) -> Engine:

@@ -9,6 +9,9 @@ from typing import Literal
 from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+# redacted_url is imported from here by the CLI (and the tests): its home is the leaf module
+from server.database_url import redacted_url as redacted_url
+
 VAR_DIR = Path("var")
 
 
@@ -64,23 +67,6 @@ class Settings(BaseSettings):
                     f"CMPDB_ADMIN_KEY_FILE {self.admin_key_file}: cannot read it ({exc})"
                 ) from None
         return None
-
-
-def redacted_url(url: str) -> str:
-    """``url`` with any password replaced by ``***``: what logs, output and errors show."""
-    from sqlalchemy.engine import make_url
-    from sqlalchemy.exc import ArgumentError
-
-    from db.engine import unencoded_credentials
-
-    scheme, sep, rest = url.partition("://")
-    if sep and unencoded_credentials(url):  # SQLAlchemy would cut the password short and
-        # show the rest of it as host, path or query
-        return f"{scheme}://***@{rest[rest.rindex('@') + 1 :]}"
-    try:
-        return make_url(url).render_as_string(hide_password=True)
-    except ArgumentError:  # not a URL SQLAlchemy reads: show its scheme only
-        return scheme + "://***" if sep else "***"
 
 
 @lru_cache
