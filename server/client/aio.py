@@ -10,7 +10,6 @@ from typing import Any, TypeVar
 
 import httpx
 
-from server.api.routes.health import HealthPublic, ReadyPublic
 from server.api.schemas.access import AuditEventsPublic, KeyCreate, KeyCreated, KeysPublic
 from server.api.schemas.cmps import (
     CmpCreate,
@@ -21,6 +20,7 @@ from server.api.schemas.cmps import (
     TrajectoryPublic,
 )
 from server.api.schemas.generalize import GeneralizationPublic, GeneralizeRequest
+from server.api.schemas.health import HealthPublic, ReadyPublic
 from server.api.schemas.jobs import (
     JobAccepted,
     JobIterationsPublic,

@@ -14,10 +14,10 @@ from urllib.parse import quote
 
 from pydantic import BaseModel
 
-from server.api.routes.health import HealthPublic, ReadyPublic
 from server.api.schemas.access import AuditEventsPublic, KeyCreate, KeyCreated, KeysPublic
 from server.api.schemas.cmps import CmpCreate, CmpPublic, CmpsPublic, CmpUpdate, TrajectoryPublic
 from server.api.schemas.generalize import GeneralizationPublic, GeneralizeRequest
+from server.api.schemas.health import HealthPublic, ReadyPublic
 from server.api.schemas.jobs import (
     EvaluateJobCreate,
     ExpandJobCreate,

@@ -14,7 +14,7 @@ from typing import Any, cast
 
 import httpx
 
-from db.vocabulary import FINISHED_JOB_STATUSES, JobStatusName
+from server.api.schemas.jobs import FINISHED_JOB_STATUSES, JobStatusName
 from server.client.errors import ConnectionFailed
 
 #: After these the job cannot change without a new request: the service ends the stream.

@@ -9,7 +9,6 @@ from typing import Any, TypeVar
 
 import httpx
 
-from server.api.routes.health import HealthPublic, ReadyPublic
 from server.api.schemas.access import AuditEventsPublic, KeyCreate, KeyCreated, KeysPublic
 from server.api.schemas.cmps import (
     CmpCreate,
@@ -20,6 +19,7 @@ from server.api.schemas.cmps import (
     TrajectoryPublic,
 )
 from server.api.schemas.generalize import GeneralizationPublic, GeneralizeRequest
+from server.api.schemas.health import HealthPublic, ReadyPublic
 from server.api.schemas.jobs import (
     JobAccepted,
     JobIterationsPublic,

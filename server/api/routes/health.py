@@ -6,25 +6,15 @@ import time
 from dataclasses import dataclass
 
 from fastapi import APIRouter, Request, Response
-from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
 
 from db.engine import Database
 from db.repository.health import ping
 from server import __version__
 from server.api import viewer_proxy
+from server.api.schemas.health import CheckPublic, HealthPublic, ReadyPublic
 
 router = APIRouter(tags=["health"])
-
-
-class HealthPublic(BaseModel):
-    status: str = Field(description='"ok", or "degraded" when the database does not answer')
-    version: str
-    database: str = Field(description='backend in use: "sqlite" or "postgresql"')
-    viewer_url: str | None = Field(
-        description="the live view, behind the API's key check (a reader key, or loopback "
-        "with no keys); null when it is off"
-    )
 
 
 #: How long a database check stands for the next health requests [s].
@@ -87,16 +77,6 @@ async def read_health(request: Request, response: Response) -> HealthPublic:
             status = "degraded"
             response.status_code = 503
     return HealthPublic(status=status, version=__version__, database=backend, viewer_url=viewer_url)
-
-
-class CheckPublic(BaseModel):
-    ok: bool
-    detail: str
-
-
-class ReadyPublic(BaseModel):
-    status: str = Field(description='"ready", or "not ready" when any check fails (503)')
-    checks: dict[str, CheckPublic] = Field(description="database, jobs, viewer")
 
 
 @router.get("/ready", responses={503: {"model": ReadyPublic}})

@@ -7,6 +7,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+# FINISHED_JOB_STATUSES: re-exported for the client, which imports the schemas only
+from db.vocabulary import FINISHED_JOB_STATUSES as FINISHED_JOB_STATUSES
 from db.vocabulary import ExpandOutcomeName, JobStatusName
 from server.api.schemas.common import INTEGRAL, MAX_ROW_ID, STRICT_INPUT, Int, Matrix
 
