@@ -80,8 +80,10 @@ class ProcrastinateRunner:
     def submit(self, job_id: int) -> int:
         return int(self.app.configure_task(TASK).defer(job_id=job_id))
 
-    def abort(self, procrastinate_id: int) -> None:
-        self.app.job_manager.cancel_job_by_id(procrastinate_id, abort=True)
+    def abort(self, queue_id: int) -> None:
+        """procrastinate's abort of its job ``queue_id``: a still-queued task is dropped, a
+        running one's ``should_abort`` turns true."""
+        self.app.job_manager.cancel_job_by_id(queue_id, abort=True)
 
     def ready(self) -> tuple[bool, str]:
         """The queue answers and at least one `cmpdb worker` heartbeats."""

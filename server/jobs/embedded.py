@@ -62,6 +62,11 @@ class EmbeddedRunner:
         future.add_done_callback(partial(_log_outcome, job_id))
         return future
 
+    def abort(self, queue_id: int) -> None:
+        """Nothing to abort: submit gives out no queue ids, and a worker process stops its job
+        within one iteration once the job's cancel flag is set (``Progress``)."""
+        return None
+
     def ready(self) -> tuple[bool, str]:
         if self._pool is None:
             return False, "the embedded runner is not started"

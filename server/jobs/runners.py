@@ -1,4 +1,5 @@
-"""Pick the job runner from the settings; every runner has start / submit / close."""
+"""Pick the job runner from the settings; every runner has start / submit / abort / close /
+ready (the ``JobRunner`` Protocol, tests/jobs/test_runners.py holds each runner to it)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,15 @@ from server.settings import Settings
 class JobRunner(Protocol):
     def start(self, database: Database) -> list[int]: ...
 
-    def submit(self, job_id: int) -> object: ...
+    def submit(self, job_id: int) -> object:
+        """Run job ``job_id`` (its row is committed); an ``int`` returned is the job's id in
+        the runner's own queue, which the API keeps in the job's params for ``abort``."""
+        ...
+
+    def abort(self, queue_id: int) -> None:
+        """Stop the job that ``submit`` queued as ``queue_id``, on top of its cancel flag
+        (which stops it on every runner: this is for a queue that holds jobs of its own)."""
+        ...
 
     def close(self) -> None: ...
 
@@ -27,6 +36,10 @@ class NoRunner:
         return []
 
     def submit(self, job_id: int) -> None:
+        return None
+
+    def abort(self, queue_id: int) -> None:
+        """Nothing to abort: no job runs here, and submit gave out no queue ids."""
         return None
 
     def close(self) -> None:

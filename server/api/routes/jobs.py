@@ -39,6 +39,7 @@ from server.api.schemas.jobs import (
     QueryResultPublic,
 )
 from server.jobs.examples import learned_examples
+from server.jobs.runners import JobRunner
 from server.jobs.spaces import DURATION_RANGE_S, check_expand_query, default_expand_space
 from server.learning.dmp import Dmp
 from server.learning.errors import InvalidInputError
@@ -168,7 +169,8 @@ def _accepted(response: Response, job_id: int, status: JobStatusName) -> JobAcce
 
 def _submit(request: Request, session: Session, record: JobRecord) -> None:
     """Hand the job to the runner; keep procrastinate's job id, which cancel aborts."""
-    handle = request.app.state.runner.submit(record.id)
+    runner: JobRunner = request.app.state.runner
+    handle = runner.submit(record.id)
     if isinstance(handle, int):  # only the distributed runner returns a queue id
         # A worker may hold the job already: this UPDATE writes params (and updated_at)
         # only, never the status columns the worker owns.
@@ -241,11 +243,11 @@ def cancel_job(
     except repo.JobStateError as exc:
         raise HTTPException(409, str(exc)) from None
     session.commit()
-    runner = request.app.state.runner
+    runner: JobRunner = request.app.state.runner
     queue_id = record.params.get(PROCRASTINATE_ID)
-    if queue_id is not None and hasattr(runner, "abort"):
-        # Team mode: procrastinate's abort as well (its worker's should_abort turns true,
-        # a still-queued task is dropped); the flag above already stops the job.
+    if queue_id is not None:
+        # The runner's queue holds the job (team mode: procrastinate's abort, a still-queued
+        # task is dropped); the flag above already stops the job on every runner.
         runner.abort(int(queue_id))
     return _accepted(response, record.id, record.status)  # type: ignore[arg-type]
 
