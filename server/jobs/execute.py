@@ -21,6 +21,7 @@ from db.vocabulary import ExpandOutcome
 from server import logs
 from server.jobs.examples import learned_examples, regressing_with
 from server.jobs.gains import gains_record
+from server.jobs.learning_options import DEFAULT_MEAN_ERROR_M, DEFAULT_PRESET, JobLearningOptions
 from server.jobs.progress import JobCancelledError, Progress
 from server.jobs.rounds import (
     EngineByPayload,
@@ -43,8 +44,6 @@ from server.learning.sim.engine import ExactEngine
 from server.learning.sim.plan import ExecutionPlan
 
 log = logging.getLogger(__name__)
-DEFAULT_MEAN_ERROR_M = 1e-3
-DEFAULT_MAX_ITERATIONS = 15
 
 
 def run_job(
@@ -94,35 +93,17 @@ def run_job(
             db.close()
 
 
-def job_learning_params(robot: Robot, params: dict[str, Any]) -> LearningParams:
+def job_learning_params(robot: Robot, options: JobLearningOptions) -> LearningParams:
     """The job's learning settings: its preset (default ``default``) and any value it sets."""
     return learning_params(
         robot,
-        preset=params.get("preset") or "default",
-        engine=params.get("engine"),
-        alpha_t=params.get("alpha_t"),
-        beta_t=params.get("beta_t"),
-        lam=params.get("lambda"),
-        p0=params.get("p0"),
-        learn_in_contact=params.get("learn_in_contact"),
-    )
-
-
-def _config(
-    params: dict[str, Any], plan: ExecutionPlan, learning: LearningParams, done: int = 0
-) -> LearningConfig:
-    """``e_c`` is the e_p threshold of eq. 14 [m]; by default 1 mm mean error per step.
-
-    ``done``: executions a resumed job already made; they count against max_iterations.
-    """
-    e_c = params.get("e_c")
-    mean = DEFAULT_MEAN_ERROR_M if e_c is None else float(e_c) / plan.n_steps
-    limit = int(params.get("max_iterations") or DEFAULT_MAX_ITERATIONS)
-    return LearningConfig(
-        mean_error_m=mean,
-        max_iterations=max(1, limit - done),
-        lam=learning.lam,
-        p0=learning.p0,
+        preset=options.preset or DEFAULT_PRESET,
+        engine=options.engine,
+        alpha_t=options.alpha_t,
+        beta_t=options.beta_t,
+        lam=options.lam,
+        p0=options.p0,
+        learn_in_contact=options.learn_in_contact,
     )
 
 
@@ -154,7 +135,8 @@ def _learn_job(
         cmp = cmp_value(record)
         robot_name, space_name = record.robot, record.query_space
     robot = load_robot(robot_name)
-    learning = job_learning_params(robot, params)
+    options = JobLearningOptions.from_params(params)
+    learning = job_learning_params(robot, options)
     plan = ExecutionPlan(cmp.dmp, robot.timestep_s, n_basis=cmp.tp.n_basis if cmp.tp else 30)
     init = params.get("init", "zero")
     persisted = persisted_queries(db, job_id).get(0) if params.get("resume") else None
@@ -183,7 +165,7 @@ def _learn_job(
             engine,
             [plan],
             [tp0],
-            _config(params, plan, learning, progress.iteration),
+            options.learning_config(plan.n_steps, learning, progress.iteration),
             check_first=check_first,
             iter_callback=_recorder(progress, 0, plan),
         )
@@ -228,7 +210,7 @@ def _evaluate_job(
         cmp = cmp_value(record)
         space = space_for(record.query_space, record.query_dim)
     robot = load_robot(record.robot)
-    learning = job_learning_params(robot, params)
+    learning = job_learning_params(robot, JobLearningOptions.from_params(params))  # its engine
     payload = params.get("payload_kg")  # the request's (the schema bounds it), else the CMP's
     payload = payload_kg(space, cmp.c, cmp.metadata) if payload is None else float(payload)
     n_basis = cmp.tp.n_basis if cmp.tp is not None else 30
@@ -255,7 +237,8 @@ def _expand_job(
     """Rounds of ``batch_size`` queries (1: the paper's sequential expansion), each round
     generalized from the CMPs stored before it and learned side by side (``rounds``)."""
     robot = load_robot(params["robot"])
-    learning = job_learning_params(robot, params)
+    options = JobLearningOptions.from_params(params)
+    learning = job_learning_params(robot, options)
     queries = [np.asarray(q, dtype=float) for q in params["queries"]]
     space = default_expand_space(queries[0].size)
     batch_size = int(params.get("batch_size") or 1)
@@ -269,7 +252,8 @@ def _expand_job(
     def query(index: int) -> RoundQuery:
         dmp, payload = movement_for(robot, space, queries[index])
         plan = ExecutionPlan(dmp, robot.timestep_s)
-        return RoundQuery(index, queries[index], plan, payload, _config(params, plan, learning))
+        config = options.learning_config(plan.n_steps, learning)
+        return RoundQuery(index, queries[index], plan, payload, config)
 
     members_of = rounds(
         map(query, range(done, len(queries))), batch_size, key=lambda q: q.engine_key

@@ -1,4 +1,5 @@
-"""Job schemas by role: LearnJobCreate / ExpandJobCreate (POST), JobPublic / JobsPublic."""
+"""Job schemas by role: LearnJobCreate / ExpandJobCreate (POST, both with the
+LearningOptions), JobPublic / JobsPublic."""
 
 from __future__ import annotations
 
@@ -58,15 +59,16 @@ MaxIterations = Annotated[int | None, Field(ge=1, le=100), INTEGRAL]
 MAX_BATCH_SIZE = 64
 
 
-class LearnJobCreate(BaseModel):
-    model_config = ConfigDict(
-        **STRICT_INPUT,
-        json_schema_extra={"examples": [{"type": "learn", "cmp_id": 1, "init": "zero"}]},
-    )
+class LearningOptions(BaseModel):
+    """The learning settings of a learn or an expand job, all optional; a job's params
+    record those given (under these names: ``lambda``, not ``lambda_``).
 
-    type: Literal["learn"]
-    cmp_id: Int = Field(ge=1, le=MAX_ROW_ID)
-    init: Literal["zero", "generalized", "current"] = "zero"
+    The job reads them back as ``server.jobs.learning_options.JobLearningOptions``, whose
+    LEARNING_OPTION_KEYS are these fields' names (tests/jobs/test_learning_options.py).
+    """
+
+    model_config = ConfigDict(**STRICT_INPUT)
+
     e_c: EC = None
     max_iterations: MaxIterations = None
     engine: EngineName | None = None
@@ -76,6 +78,21 @@ class LearnJobCreate(BaseModel):
     lambda_: Lambda = Field(default=None, alias="lambda")
     p0: P0 = None
     learn_in_contact: LearnInContact = None
+
+
+# A job's own fields are in a base of their own only so that they come first in the body's
+# schema, before the learning options: pydantic orders fields from the last base to the class.
+class _LearnJobTarget(BaseModel):
+    type: Literal["learn"]
+    cmp_id: Int = Field(ge=1, le=MAX_ROW_ID)
+    init: Literal["zero", "generalized", "current"] = "zero"
+
+
+class LearnJobCreate(LearningOptions, _LearnJobTarget):
+    model_config = ConfigDict(
+        **STRICT_INPUT,
+        json_schema_extra={"examples": [{"type": "learn", "cmp_id": 1, "init": "zero"}]},
+    )
 
 
 class EvaluateJobCreate(BaseModel):
@@ -97,14 +114,7 @@ class EvaluateJobCreate(BaseModel):
     )
 
 
-class ExpandJobCreate(BaseModel):
-    model_config = ConfigDict(
-        **STRICT_INPUT,
-        json_schema_extra={
-            "examples": [{"type": "expand", "robot": "coman_arm", "queries": [[0.14, 0.0]]}]
-        },
-    )
-
+class _ExpandJobTarget(BaseModel):
     type: Literal["expand"]
     robot: str
     queries: Annotated[
@@ -127,15 +137,15 @@ class ExpandJobCreate(BaseModel):
         "round do not see each other's CMPs (on an empty database the whole first round "
         "starts from zero TPs), for less wall time.",
     )
-    e_c: EC = None
-    max_iterations: MaxIterations = None
-    engine: EngineName | None = None
-    preset: PresetName | None = None
-    alpha_t: AlphaT = None
-    beta_t: BetaT = None
-    lambda_: Lambda = Field(default=None, alias="lambda")
-    p0: P0 = None
-    learn_in_contact: LearnInContact = None
+
+
+class ExpandJobCreate(LearningOptions, _ExpandJobTarget):
+    model_config = ConfigDict(
+        **STRICT_INPUT,
+        json_schema_extra={
+            "examples": [{"type": "expand", "robot": "coman_arm", "queries": [[0.14, 0.0]]}]
+        },
+    )
 
 
 JobCreate = Annotated[
