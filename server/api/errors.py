@@ -19,6 +19,7 @@ from db.errors import RecordNotFoundError, StaleVersionError
 from server.api.schemas.common import FieldError, Problem, ProblemType
 from server.learning.errors import InvalidInputError, ModelUnavailableError
 from server.services.generalize import NothingToGeneralizeError
+from server.services.jobs import JobConflictError
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
 _PROBLEM = {"$ref": "#/components/schemas/Problem"}  # registered by problem_responses
@@ -248,6 +249,7 @@ def install_problem_handlers(app: FastAPI) -> None:
         RecordNotFoundError: _on_not_found,
         StaleVersionError: _on_stale,
         NothingToGeneralizeError: _on_conflict,
+        JobConflictError: _on_conflict,
         ModelUnavailableError: _on_model_unavailable,
         # a lost or refused connection (PostgreSQL down, SQLite locked past its timeout)
         OperationalError: _on_database_down,

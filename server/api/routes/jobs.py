@@ -1,4 +1,8 @@
-"""/jobs: launch learn and expand jobs, read their progress, cancel, resume, stream events."""
+"""/jobs: launch learn and expand jobs, read their progress, cancel, resume, stream events.
+
+Thin over ``server.services.jobs``, which admits a job (or refuses it) and writes its row;
+the route commits it and hands it to the runner.
+"""
 
 from __future__ import annotations
 
@@ -9,12 +13,9 @@ from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 from sqlalchemy.orm import Session
 
-from db.engine import Database
-from db.models import CmpRecord, JobIterationRecord, JobRecord, JobStatus
+from db.models import JobIterationRecord, JobRecord, JobStatus
 from db.repository import jobs as repo
-from db.repository.cmp_queries import get_cmp
 from server.api.auth import WRITE_ACCESS, bearer, get_principal
-from server.api.catalog import RobotCatalog
 from server.api.deps import (
     CatalogDep,
     DatabaseDep,
@@ -25,7 +26,6 @@ from server.api.deps import (
 from server.api.events import EVENTS_RESPONSE, job_events
 from server.api.schemas.common import RowId, RowOffset, problem_responses
 from server.api.schemas.jobs import (
-    EvaluateJobCreate,
     ExpandJobCreate,
     JobAccepted,
     JobCreate,
@@ -38,18 +38,10 @@ from server.api.schemas.jobs import (
     LearnJobCreate,
     QueryResultPublic,
 )
-from server.jobs.examples import learned_examples
 from server.jobs.runners import JobRunner
-from server.jobs.spaces import DURATION_RANGE_S, check_expand_query, default_expand_space
-from server.learning.dmp import Dmp
-from server.learning.errors import InvalidInputError
-from server.learning.gpr.space import space_for
-from server.learning.robots import Robot
-from server.learning.sim.plan import MAX_START_GAP_M, start_gap_m
+from server.services import jobs as service
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
-#: The longest movement a learn or evaluate job runs [s], as for expand queries.
-MAX_JOB_MOVEMENT_S = DURATION_RANGE_S[1]
 MAX_PAGE = 200
 #: Key in a job's params of its procrastinate job id (team mode).
 PROCRASTINATE_ID = "procrastinate_id"
@@ -95,70 +87,24 @@ def create_job(
     """Queue a learning job (``Location``: the job); its iterations stream at
     GET /jobs/{id}/events."""
     params = body.model_dump(exclude_none=True, by_alias=True)
+    load_robot = catalog.registry.load_robot
     if isinstance(body, ExpandJobCreate):
-        robot = catalog.describe(body.robot)
-        dims = {len(q) for q in body.queries}
-        if len(dims) != 1:
-            raise InvalidInputError("queries", "all queries need the same dimension")
-        space = default_expand_space(dims.pop())  # validates the dimension
-        for i, query in enumerate(body.queries):  # refused now, not when the job runs
-            field = f"queries.{i}"
-            check_expand_query(space, space.validate_query(query, field), field)
-        params["robot"] = robot.name
+        record = service.create_expand_job(
+            session, load_robot, robot=body.robot, queries=body.queries, params=params
+        )
     else:
-        cmp = get_cmp(session, cmp_id=body.cmp_id)
-        params["robot"] = cmp.robot
-        _check_cmp_job(body, cmp, catalog, database)
-    record = repo.create_job(session, type=body.type, params=params)
+        record = service.create_cmp_job(
+            session,
+            database,
+            load_robot,
+            kind=body.type,
+            cmp_id=body.cmp_id,
+            init=body.init if isinstance(body, LearnJobCreate) else "zero",
+            params=params,
+        )
     session.commit()  # the runner reads it from another connection
     _submit(request, session, record)
     return _accepted(response, record.id, "queued")
-
-
-def _check_cmp_job(
-    body: LearnJobCreate | EvaluateJobCreate,
-    cmp: CmpRecord,
-    catalog: RobotCatalog,
-    database: Database,
-) -> None:
-    """Refuse now, not when it runs, a learn or evaluate job its CMP cannot give."""
-    dmp = Dmp.from_dict(cmp.dmp)
-    if dmp.tau_s > MAX_JOB_MOVEMENT_S:  # memory and time grow with it: 120 s took 384 MB
-        raise InvalidInputError(
-            "cmp_id",
-            f"cmp {cmp.id}'s movement lasts {dmp.tau_s:.4g} s; a job runs movements of at "
-            f"most {MAX_JOB_MOVEMENT_S:g} s",
-        )
-    if isinstance(body, LearnJobCreate):
-        _check_start(catalog.registry.load_robot(cmp.robot), cmp.id, dmp)
-    if isinstance(body, LearnJobCreate) and body.init == "current" and cmp.tp is None:
-        raise HTTPException(
-            409,
-            f"cmp {cmp.id} has no TP to start from: use init 'zero' or 'generalized'",
-        )
-    if isinstance(body, LearnJobCreate) and body.init == "generalized":
-        space = space_for(cmp.query_space, cmp.query_dim)
-        if not learned_examples(database, robot=cmp.robot, space=space, exclude_id=cmp.id):
-            raise HTTPException(
-                409,
-                f"no learned CMPs of robot {cmp.robot!r} in query "
-                f"space {cmp.query_space!r} to generalize from",
-            )
-
-
-def _check_start(robot: Robot, cmp_id: int, dmp: Dmp) -> None:
-    """Refuse to learn a movement that starts away from home: it could never converge."""
-    home = robot.home_ee_position_m()
-    gap = start_gap_m(home, dmp)
-    if gap > MAX_START_GAP_M:
-        where = ", ".join(f"{v:.4f}" for v in home)
-        raise InvalidInputError(
-            "cmp_id",
-            f"cmp {cmp_id}'s movement starts {gap * 1e3:.1f} mm from {robot.name}'s home end "
-            f"effector ({where}) m; every execution starts at home, so its error cannot fall "
-            f"below that gap: store a demonstration that starts within "
-            f"{MAX_START_GAP_M * 1e3:g} mm of it",
-        )
 
 
 def _accepted(response: Response, job_id: int, status: JobStatusName) -> JobAccepted:

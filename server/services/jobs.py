@@ -1,0 +1,119 @@
+"""Job admission: what POST /jobs refuses before a job is queued, and the job's row.
+
+A job is refused now, with a 422 naming the field or a 409, rather than failing minutes
+later in a worker: an expand query no movement can be made of, a CMP movement too long to
+run or starting away from the robot's home, a TP to start from or CMPs to generalize from
+that are not stored. What is admitted is written as a queued job (not committed: the caller
+commits, then hands the job to a runner).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, Literal
+
+from sqlalchemy.orm import Session
+
+from db.engine import Database
+from db.models import CmpRecord, JobRecord
+from db.repository import jobs as repo
+from db.repository.cmp_queries import get_cmp
+from server.jobs.examples import learned_examples
+from server.jobs.spaces import DURATION_RANGE_S, check_expand_query, default_expand_space
+from server.learning.dmp import Dmp
+from server.learning.errors import InvalidInputError
+from server.learning.gpr.space import space_for
+from server.learning.robots import Robot
+from server.learning.sim.plan import MAX_START_GAP_M, start_gap_m
+
+#: The longest movement a learn or evaluate job runs [s], as for expand queries.
+MAX_JOB_MOVEMENT_S = DURATION_RANGE_S[1]
+#: How a learn job's TP starts (POST /jobs ``init``).
+InitName = Literal["zero", "generalized", "current"]
+#: The robot of a name: ``load_robot`` of ``server.learning.robots`` or the API's registry.
+RobotLoader = Callable[[str], Robot]
+
+
+class JobConflictError(Exception):
+    """What is stored cannot give the job asked for: no TP to start from, or no learned
+    CMPs to generalize from (409)."""
+
+
+def create_expand_job(
+    session: Session,
+    load_robot: RobotLoader,
+    *,
+    robot: str,
+    queries: Sequence[Sequence[float]],
+    params: Mapping[str, Any],
+) -> JobRecord:
+    """A queued expand job of ``robot`` (its registered name goes into the params) if every
+    query is a movement an expand job can make; InvalidInputError("robot"/"queries.i")
+    else. ``params``: the request as the job stores it."""
+    name = load_robot(robot).name
+    dims = {len(q) for q in queries}
+    if len(dims) != 1:
+        raise InvalidInputError("queries", "all queries need the same dimension")
+    space = default_expand_space(dims.pop())  # validates the dimension
+    for i, query in enumerate(queries):  # refused now, not when the job runs
+        field = f"queries.{i}"
+        check_expand_query(space, space.validate_query(query, field), field)
+    return repo.create_job(session, type="expand", params={**params, "robot": name})
+
+
+def create_cmp_job(
+    session: Session,
+    database: Database,
+    load_robot: RobotLoader,
+    *,
+    kind: Literal["learn", "evaluate"],
+    cmp_id: int,
+    init: InitName = "zero",
+    params: Mapping[str, Any],
+) -> JobRecord:
+    """A queued learn or evaluate job of CMP ``cmp_id`` (its robot goes into the params) if
+    the CMP can give it: RecordNotFoundError, InvalidInputError("cmp_id") or
+    JobConflictError else. ``init`` is a learn job's; ``params``: the request as stored."""
+    cmp = get_cmp(session, cmp_id=cmp_id)
+    dmp = Dmp.from_dict(cmp.dmp)
+    if dmp.tau_s > MAX_JOB_MOVEMENT_S:  # memory and time grow with it: 120 s took 384 MB
+        raise InvalidInputError(
+            "cmp_id",
+            f"cmp {cmp.id}'s movement lasts {dmp.tau_s:.4g} s; a job runs movements of at "
+            f"most {MAX_JOB_MOVEMENT_S:g} s",
+        )
+    if kind == "learn":
+        _check_start(load_robot(cmp.robot), cmp.id, dmp)
+        _check_init(database, cmp, init)
+    return repo.create_job(session, type=kind, params={**params, "robot": cmp.robot})
+
+
+def _check_start(robot: Robot, cmp_id: int, dmp: Dmp) -> None:
+    """Refuse to learn a movement that starts away from home: it could never converge."""
+    home = robot.home_ee_position_m()
+    gap = start_gap_m(home, dmp)
+    if gap > MAX_START_GAP_M:
+        where = ", ".join(f"{v:.4f}" for v in home)
+        raise InvalidInputError(
+            "cmp_id",
+            f"cmp {cmp_id}'s movement starts {gap * 1e3:.1f} mm from {robot.name}'s home end "
+            f"effector ({where}) m; every execution starts at home, so its error cannot fall "
+            f"below that gap: store a demonstration that starts within "
+            f"{MAX_START_GAP_M * 1e3:g} mm of it",
+        )
+
+
+def _check_init(database: Database, cmp: CmpRecord, init: InitName) -> None:
+    """Refuse a learn job whose initial TP is not there: the CMP's own, or a generalized
+    one (which needs learned CMPs of its robot and space besides this one)."""
+    if init == "current" and cmp.tp is None:
+        raise JobConflictError(
+            f"cmp {cmp.id} has no TP to start from: use init 'zero' or 'generalized'"
+        )
+    if init == "generalized":
+        space = space_for(cmp.query_space, cmp.query_dim)
+        if not learned_examples(database, robot=cmp.robot, space=space, exclude_id=cmp.id):
+            raise JobConflictError(
+                f"no learned CMPs of robot {cmp.robot!r} in query "
+                f"space {cmp.query_space!r} to generalize from"
+            )
