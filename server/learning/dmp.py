@@ -23,8 +23,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from server.learning.basis import RbfBasis
+from server.learning.dmp_dynamics import Transition
+from server.learning.dmp_fit import Regression, Smoothing, check_smoothing, regress
 from server.learning.errors import InvalidInputError
-from server.learning.phase import DmpPhase
 from server.learning.validation import (
     FloatArray,
     bounded_array,
@@ -37,9 +38,6 @@ from server.learning.validation import (
 ALPHA_Z = 48.0
 BETA_Z = ALPHA_Z / 4.0
 ALPHA_X = 3.0
-#: Ridge term relative to the mean diagonal of the normal equations: keeps rarely excited
-#: bases bounded without visibly biasing the fit.
-RIDGE_RELATIVE = 1e-8
 #: Limits on stored DMPs, far beyond any reach (the catalogue's arms measure 0.4 m and 1.3 m
 #: from base to last body; the 14 cm reach DMPs' forcing weights peak at 145): only there so
 #: eq. 2-4 can never overflow to Inf or NaN.
@@ -114,48 +112,43 @@ class Dmp:
         alpha_z: float = ALPHA_Z,
         beta_z: float | None = None,
         alpha_x: float = ALPHA_X,
+        smoothing: Smoothing = "auto",
     ) -> Dmp:
-        """Fit from one demonstration by ridge-regularised least squares on eq. 2.
+        """Fit from one demonstration (several: ``demonstration.fit_dmp``).
 
         Args:
           times_s: sample times [s], strictly increasing, possibly non-uniform. Shape (n,).
           positions: positions [m]. Shape (n, D).
-
-        Velocities and accelerations are second-order central differences on the
-        non-uniform grid (``numpy.gradient`` with coordinates, one-sided second-order at the
-        ends), applied twice.
+          smoothing: ``"auto"`` (least squares on the positions, no derivative of the data),
+            ``"none"`` (the classic fit on finite differences) or a Savitzky-Golay window [s]
+            applied before the ``auto`` fit (``dmp_fit``).
         """
-        t = increasing_times("times", times_s)
-        if t.size < 3:  # y_ddot of eq. 2: second-order differences take 3 samples
-            raise InvalidInputError("times", f"needs at least 3 samples, got {t.size}")
-        y = bounded_array("positions", positions, (t.size, None), MAX_ABS_POSITION_M, "m")
-        if isinstance(n_basis, bool) or not isinstance(n_basis, int | np.integer):
-            raise InvalidInputError("n_basis", f"must be an integer, got {n_basis!r}")
-        basis = RbfBasis(int(n_basis), alpha_x)  # validates its range
-        if t.size < basis.n_basis:
-            raise InvalidInputError(
-                "positions", f"{t.size} samples is fewer than n_basis = {basis.n_basis}"
-            )
+        t, y, basis = checked_demonstration(times_s, positions, n_basis, alpha_x)
         beta = alpha_z / 4.0 if beta_z is None else beta_z
-        t = t - t[0]
-        tau = in_range("times", float(t[-1]), *DURATION_RANGE_S, "s (the duration)")
-        y_dot = np.gradient(y, t, axis=0, edge_order=2)
-        y_ddot = np.gradient(y_dot, t, axis=0, edge_order=2)
-        y0, g = y[0], y[-1]
-        # Eq. 2 with z = tau y_dot solved for the forcing term.
-        f_target = tau**2 * y_ddot - alpha_z * (beta * (g - y) - tau * y_dot)
-        x = DmpPhase(alpha_x).x_of_time(t, tau)
-        A = x[:, None] * basis.normalized(x)  # Shape (n, N)
-        gram = A.T @ A
-        ridge = RIDGE_RELATIVE * np.trace(gram) / basis.n_basis
-        w = np.linalg.solve(gram + ridge * np.eye(basis.n_basis), A.T @ f_target).T
-        if not np.all(np.abs(w) <= MAX_ABS_FORCING_W):  # also catches NaN
+        tau = float(t[-1])
+        fitted = regress([t], [y], tau, basis, alpha_z, beta, check_smoothing(smoothing))
+        return cls.from_regression(fitted, tau, alpha_z=alpha_z, beta_z=beta, alpha_x=alpha_x)
+
+    @classmethod
+    def from_regression(
+        cls, fitted: Regression, tau_s: float, *, alpha_z: float, beta_z: float, alpha_x: float
+    ) -> Dmp:
+        """The DMP of fitted parameters; weights beyond the bounds name the positions."""
+        if not np.all(np.abs(fitted.w) <= MAX_ABS_FORCING_W):  # also catches NaN
             raise InvalidInputError(
                 "positions",
                 f"fits forcing weights beyond +-{MAX_ABS_FORCING_W:g} m: accelerations far "
                 "too large for the duration",
             )
-        return cls(w=w, y0=y0, g=g, tau_s=tau, alpha_z=alpha_z, beta_z=beta, alpha_x=alpha_x)
+        return cls(
+            w=fitted.w,
+            y0=fitted.y0,
+            g=fitted.g,
+            tau_s=tau_s,
+            alpha_z=alpha_z,
+            beta_z=beta_z,
+            alpha_x=alpha_x,
+        )
 
     def forcing(self, x: ArrayLike) -> FloatArray:
         """f(x) of eq. 5. Shape (..., D)."""
@@ -194,23 +187,9 @@ class Dmp:
         decay = -self.alpha_x * dt / (tau * (1.0 + h_steps))
         x = np.exp(np.concatenate([[0.0], np.cumsum(decay)]))
         f = self.forcing(x)  # Shape (n + 1, D)
-        # Eq. 2-3 are linear in (y, z) with input u = alpha_z beta_z g + f(x): integrate them
-        # exactly for u linear between samples (first-order hold), so accuracy does not
-        # depend on dt and the loop is one 2x2 product per step.
-        A = np.array([[0.0, 1.0 / tau], [-az * bz / tau, -az / tau]])
-        M = np.zeros((4, 4))
-        M[:2, :2] = A
-        M[1, 2] = 1.0 / tau
-        M[2, 3] = 1.0
-        E = _expm(M * dt)
-        Phi, gamma_u, gamma_v = E[:2, :2], E[:2, 2:3], E[:2, 3:4]
+        # Eq. 2-3 integrated exactly for u linear between samples (``dmp_dynamics``).
         u = az * bz * goal + f
-        v = np.diff(u, axis=0) / dt
-        drive = gamma_u[None] * u[:-1, None, :] + gamma_v[None] * v[:, None, :]  # (n, 2, D)
-        states = np.empty((n_steps + 1, 2, self.n_dof))
-        states[0] = np.stack([start, np.zeros(self.n_dof)])
-        for k in range(n_steps):
-            states[k + 1] = Phi @ states[k] + drive[k]
+        states = Transition(tau, dt, az, bz).integrate(u, np.stack([start, np.zeros(self.n_dof)]))
         y, z = states[:, 0], states[:, 1]
         p_ddot = (az * (bz * (goal - y) - z) + f) / tau**2
         times = dt * np.arange(n_steps + 1, dtype=np.float64)
@@ -235,16 +214,23 @@ class Dmp:
             raise InvalidInputError(f"dmp.{exc.args[0]}", "missing") from None
 
 
-def _expm(M: FloatArray) -> FloatArray:
-    """Matrix exponential by scaling and squaring of a Taylor series (small matrices only)."""
-    norm = float(np.abs(M).sum(axis=1).max())
-    squarings = max(0, math.ceil(math.log2(norm / 0.25))) if norm > 0.25 else 0
-    S = M / 2.0**squarings
-    result = np.eye(M.shape[0])
-    term = np.eye(M.shape[0])
-    for k in range(1, 18):
-        term = term @ S / k
-        result = result + term
-    for _ in range(squarings):
-        result = result @ result
-    return result
+def checked_demonstration(
+    times_s: ArrayLike, positions: ArrayLike, n_basis: int, alpha_x: float, prefix: str = ""
+) -> tuple[FloatArray, FloatArray, RbfBasis]:
+    """(times from 0 [s] Shape (n,), positions [m] Shape (n, D), the basis), checked; errors
+    name ``<prefix>.times`` / ``<prefix>.positions`` (plain ``times`` without a prefix)."""
+    at = f"{prefix}." if prefix else ""
+    t = increasing_times(f"{at}times", times_s)
+    if t.size < 3:  # y_ddot of eq. 2: second-order differences take 3 samples
+        raise InvalidInputError(f"{at}times", f"needs at least 3 samples, got {t.size}")
+    y = bounded_array(f"{at}positions", positions, (t.size, None), MAX_ABS_POSITION_M, "m")
+    if isinstance(n_basis, bool) or not isinstance(n_basis, int | np.integer):
+        raise InvalidInputError("n_basis", f"must be an integer, got {n_basis!r}")
+    basis = RbfBasis(int(n_basis), alpha_x)  # validates its range
+    if t.size < basis.n_basis:
+        raise InvalidInputError(
+            f"{at}positions", f"{t.size} samples is fewer than n_basis = {basis.n_basis}"
+        )
+    t = t - t[0]
+    in_range(f"{at}times", float(t[-1]), *DURATION_RANGE_S, "s (the duration)")
+    return t, np.asarray(y), basis

@@ -59,15 +59,18 @@ def test_doubling_tau_gives_same_path_in_twice_the_time() -> None:
     assert np.linalg.norm(slow.p_d[::2] - normal.p_d, axis=1).max() <= 1e-4  # 0.1 mm
 
 
-def test_new_goal_and_start_move_the_endpoints() -> None:
+@pytest.mark.parametrize(("smoothing", "tolerance_m"), [("none", 1e-6), ("auto", 5e-5)])
+def test_new_goal_and_start_move_the_endpoints(smoothing: str, tolerance_m: float) -> None:
     times = np.arange(0.0, 1.0 + 1e-9, 0.001)
-    dmp = Dmp.fit(times, min_jerk(times, 1.0, P0_M, P0_M + REACH_M))
+    dmp = Dmp.fit(times, min_jerk(times, 1.0, P0_M, P0_M + REACH_M), smoothing=smoothing)
     new_goal = P0_M + np.array([0.0, 0.14, -0.05])
     new_start = P0_M + np.array([0.02, 0.0, 0.0])
     traj = dmp.rollout(0.001, g=new_goal, y0=new_start, duration_s=1.5)
     np.testing.assert_allclose(traj.p_d[0], new_start, atol=1e-12)
-    # At 1.5 tau the transients are gone: the endpoint is the new goal to 1 um.
-    assert np.linalg.norm(traj.p_d[-1] - new_goal) < 1e-6
+    # At 1.5 tau the transients are gone: the endpoint is the new goal to 1 um with the
+    # classic fit. The position fit leaves the last bases, which barely act before tau, a
+    # weight of ~1 (measured: 29 um at 1.5 tau): 50 um.
+    assert np.linalg.norm(traj.p_d[-1] - new_goal) < tolerance_m
     assert np.linalg.norm(traj.p_dot_d[-1]) < 1e-4  # at rest, < 0.1 mm/s
 
 
