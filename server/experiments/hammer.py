@@ -124,8 +124,11 @@ def demonstrated_strike_speed_m_s(scene: Robot) -> float:
 
 
 def strike_dmp(scene: Robot) -> Dmp:
+    """The classic fit (``smoothing="none"``): the demonstration is exact, made here, and its
+    strike stops dead on the table top, a kink that the position fit would round off ahead
+    of the contact (measured: the peak force ratio of the table-learned CMP 1.64 -> 2.48)."""
     times, positions = strike_demo(scene)
-    return Dmp.fit(times, positions)
+    return Dmp.fit(times, positions, smoothing="none")
 
 
 def strike_speed_m_s(record: ExecutionRecord) -> float:
