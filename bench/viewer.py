@@ -1,7 +1,7 @@
 """Cost of streaming to the live view: learning time with and without the view running.
 
 Primary, the product path (``bench.viewer_process``): in `cmpdb serve` the view has its own
-process (``server.jobs.viewer_process``) reading the jobs tables, and `cmpdb viewer` is a
+process (``server.api.viewer_process``) reading the jobs tables, and `cmpdb viewer` is a
 process of its own too; the view never shares a process with learning. So the figure is
 the wall time of real learn jobs (``run_job``: the 8 coman_arm reaches, one job each on
 the defaults, every execution committed to a temporary SQLite database) in the job

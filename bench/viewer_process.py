@@ -7,7 +7,7 @@ Three processes, as `cmpdb serve` runs them:
   database URL, so every execution becomes a committed ``job_iterations`` row followed by
   a cancel check (``server.jobs.progress.Progress``), and a converged job stores its TP;
 - the view: a spawned process running ``LiveView(DatabaseViewerProvider(database))`` on
-  loopback, as ``server.jobs.viewer_process`` starts it, polling that database. The child
+  loopback, as ``server.api.viewer_process`` starts it, polling that database. The child
   differs from ``_serve`` there only in answering "how many poses so far" on its pipe;
 - this one: it queues the jobs (the params POST /jobs stores), waits, and drains the view's
   websocket as a browser would (one raw client, :func:`drain`, in a thread here).
@@ -82,7 +82,7 @@ def drain(url: str, stop: threading.Event, stats: DrainStats | None = None) -> N
 
 # -- the view's process -------------------------------------------------------------------
 def _serve_view(database_url: str, port: int, conn: Connection) -> None:
-    """``server.jobs.viewer_process._serve``, answering each request with the pose count."""
+    """``server.api.viewer_process._serve``, answering each request with the pose count."""
     from db.engine import Database
     from web_viewer.app import LiveView
     from web_viewer.database import DatabaseViewerProvider
@@ -102,7 +102,7 @@ def _serve_view(database_url: str, port: int, conn: Connection) -> None:
 
 
 class ViewProcess:
-    """The view's process (spawned, as ``server.jobs.viewer_process.ViewerProcess``)."""
+    """The view's process (spawned, as ``server.api.viewer_process.ViewerProcess``)."""
 
     def __init__(self, database_url: str) -> None:
         context = multiprocessing.get_context("spawn")

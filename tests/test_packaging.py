@@ -300,7 +300,7 @@ def test_the_command_without_the_server_extra_says_what_to_install() -> None:
 def test_serve_without_the_viewer_extra_starts_the_view_off() -> None:
     code = (
         "import logging; logging.basicConfig(level=logging.INFO)\n"
-        "from server.jobs.viewer_process import start_viewer_process\n"
+        "from server.api.viewer_process import start_viewer_process\n"
         "from server.settings import Settings\n"
         "print(start_viewer_process(Settings(viewer_port=8080)))\n"
     )

@@ -26,8 +26,8 @@ from server.api.head import HeadAsGetMiddleware
 from server.api.metrics import Metrics
 from server.api.request_log import RequestIdMiddleware
 from server.api.routes import access, cmps, generalize, health, jobs, robots, root, transfer
+from server.api.viewer_process import start_viewer_process
 from server.jobs.runners import JobRunner, make_runner
-from server.jobs.viewer_process import start_viewer_process
 from server.learning.generalize import GprCache
 from server.learning.gpr.threads import pin_single_threaded_blas
 from server.settings import Settings, get_settings

@@ -102,7 +102,7 @@ def test_playback_replays_at_real_time_and_loops():
 
 
 def test_viewer_process_is_off_with_port_zero_and_serves_otherwise(tmp_path):
-    from server.jobs.viewer_process import start_viewer_process
+    from server.api.viewer_process import start_viewer_process
 
     url = f"sqlite:///{tmp_path / 'viewer.sqlite3'}"
     assert start_viewer_process(Settings(database_url=url, viewer_port=0)) is None
