@@ -6,11 +6,14 @@ from __future__ import annotations
 import html
 import os
 import platform
+import textwrap
 import time
 
 from server.reports.model import AllReport
 from server.reports.versus import Comparison
 
+#: Prose lines of docs/ pages are at most this long.
+DOCS_WIDTH = 100
 TITLE = "Reproduction report: Petrič et al., Compliant Movement Primitives"
 #: Figure file -> what it shows, and the paper's figure it sits beside.
 CAPTIONS = {
@@ -80,6 +83,46 @@ def markdown_report(report: AllReport, comparison: Comparison) -> str:
                 else:
                     parts += [f"[{path}]({path}): every figure of {experiment.name}", ""]
     return "\n".join(parts) + "\n"
+
+
+def results_markdown(
+    report: AllReport, comparison: Comparison, *, command: str, commit: str, out_dir: str
+) -> str:
+    """docs/results.md: report.md's table, deviations and checks, headed by what wrote them.
+
+    No figures: they lie under ``out_dir``, which is not committed, and a page of docs/ may
+    only link to files that are.
+    """
+    written = time.strftime("%Y-%m-%d %H:%M %Z")
+    header = (
+        f"Written by `{command}` at commit {commit} on {written}. Do not edit it: run the "
+        f"command again. The figures lie in the run's folder (`{out_dir}/index.html`), with "
+        f"every number in `{out_dir}/report.json`; neither is committed. What each experiment "
+        "does, and why a result differs from the paper: [experiments.md](experiments.md)."
+    )
+    parts = ["# Results: the experiments of Petrič et al., in simulation", "", _wrapped(header)]
+    for line in _meta(report):
+        parts += ["", _wrapped(line)]
+    parts += ["", "## Paper vs this run", "", markdown_table(comparison), ""]
+    parts += [
+        "## Deviations from the paper",
+        "",
+        *(_wrapped(d, "- ") for d in comparison.deviations),
+    ]
+    parts += ["", "## Checks", "", *(_wrapped(c, "- ") for c in comparison.checks)]
+    return "\n".join(parts) + "\n"
+
+
+def _wrapped(text: str, bullet: str = "") -> str:
+    """``text`` as lines of at most ``DOCS_WIDTH`` characters (a table row is never wrapped)."""
+    return textwrap.fill(
+        text,
+        DOCS_WIDTH,
+        initial_indent=bullet,
+        subsequent_indent=" " * len(bullet),
+        break_long_words=False,
+        break_on_hyphens=False,
+    )
 
 
 def html_report(report: AllReport, comparison: Comparison) -> str:

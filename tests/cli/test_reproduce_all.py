@@ -13,6 +13,7 @@ from typing import Any
 import pytest
 
 from server.reports.model import AllReport, ExperimentRun, RobotRun
+from server.reports.render import DOCS_WIDTH, markdown_table, results_markdown
 from server.reports.versus import PAPER_RATIO, compare
 from tests.cli.conftest import invoke
 from tests.utils import iiwa_or_skip
@@ -34,7 +35,8 @@ def _table(markdown: str) -> dict[str, list[str]]:
 def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any], str]:
     iiwa_or_skip()  # the iiwa14 model: skipped without MENAGERIE_ROOT outside CI
     out = tmp_path_factory.mktemp("report")
-    result = invoke("reproduce", "all", "--out", str(out))
+    results = out / "docs" / "results.md"
+    result = invoke("reproduce", "all", "--out", str(out), "--results", str(results))
     assert result.exit_code == 0, result.output
     assert "wrote" in result.output and "all: " in result.output
     return out, json.loads((out / "report.json").read_text()), (out / "report.md").read_text()
@@ -90,6 +92,38 @@ def test_the_table_holds_the_measured_figures(run: tuple[Path, dict[str, Any], s
         assert f"{robot}: Exp. 2's cold learning (iterations and final errors) is identical" in (
             markdown
         )
+
+
+@pytest.mark.slow
+def test_results_holds_the_reports_table(run: tuple[Path, dict[str, Any], str]) -> None:
+    out, _, markdown = run
+    page = (out / "docs" / "results.md").read_text()
+    command = f"cmpdb reproduce all --out {out} --results {out / 'docs' / 'results.md'}"
+    header = re.escape(f"Written by `{command}` at commit ") + r"([0-9a-f]{7,}|unknown)"
+    assert re.search(header, " ".join(page.splitlines())), page[:400]
+    assert _table(page) == _table(markdown) and len(_table(page)) >= 10
+    assert "](" not in page.replace("](experiments.md)", "")  # no links to the run's figures
+
+
+def _one_robot_report() -> AllReport:
+    failed = ExperimentRun("coman_arm", "hammer", 1.0, {}, (), error="RuntimeError: boom")
+    facts = {"dof": 4.0, "friction_min_nm": 0.5, "friction_max_nm": 0.8, "low_kp_n_per_m": 500.0}
+    return AllReport((RobotRun("coman_arm", facts, (failed,)),), 1.0, 1, "exact")
+
+
+def test_results_page_names_its_command_and_commit() -> None:
+    report = _one_robot_report()
+    comparison = compare(report)
+    page = results_markdown(
+        report, comparison, command="cmpdb reproduce all --out o", commit="abc1234", out_dir="o"
+    )
+    lines = page.splitlines()
+    assert lines[0].startswith("# Results")
+    assert "Written by `cmpdb reproduce all --out o` at commit abc1234 on " in " ".join(lines)
+    assert "| | paper (CoMan, real robot) | coman_arm |" in page.replace("|  |", "| |")
+    assert markdown_table(comparison) in page
+    prose = [line for line in lines if not line.startswith("|")]
+    assert max(map(len, prose)) <= DOCS_WIDTH, max(prose, key=len)
 
 
 def test_a_failed_experiment_is_shown_not_hidden() -> None:

@@ -166,9 +166,14 @@ def reproduce_all(
     ] = None,
     workers: Annotated[int, typer.Option(help="Processes, one robot each (1: in this one).")] = 2,
     engine: EngineOpt = "exact",
+    results: Annotated[
+        Path | None,
+        typer.Option(help="Also write the table as a page of docs/ (docs/results.md)."),
+    ] = None,
 ) -> None:
     """Experiments 1-3 on both robots, and the report beside the paper (Fig. 2-6)."""
     from server.reports.model import ROBOTS, Event
+    from server.reports.render import results_markdown
     from server.reports.suite import run_all, write_all
     from server.reports.versus import compare
 
@@ -206,7 +211,51 @@ def reproduce_all(
     console.print(f"all: {report.wall_s:.1f} s wall time, {report.workers} worker process{plural}")
     for path in write_all(report, out):
         console.print(f"wrote {path}")
+    if results is not None:
+        command = _command_line(out, robot, workers, engine, results)
+        page = results_markdown(
+            report, comparison, command=command, commit=_commit(), out_dir=str(out)
+        )
+        results.parent.mkdir(parents=True, exist_ok=True)
+        results.write_text(page)
+        console.print(f"wrote {results}")
     for failed in report.failed:
         console.print(f"[red]failed:[/red] {failed.robot} {failed.name}: {failed.error}")
     if report.failed:
         raise typer.Exit(code=1)
+
+
+def _command_line(
+    out: Path, robot: list[str] | None, workers: int, engine: str, results: Path
+) -> str:
+    """The ``cmpdb reproduce all`` call that wrote a results page, its defaults left out."""
+    argv = ["cmpdb", "reproduce", "all", "--out", str(out)]
+    for name in robot or ():
+        argv += ["--robot", name]
+    if workers != 2:
+        argv += ["--workers", str(workers)]
+    if engine != "exact":
+        argv += ["--engine", engine]
+    return " ".join([*argv, "--results", str(results)])
+
+
+def _commit() -> str:
+    """The checkout's commit (short), "+ uncommitted changes" when tracked files differ from
+    it, or "unknown" outside a git checkout (an installed package)."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[3]
+
+    def git(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            ["git", "-C", str(root), *args], capture_output=True, text=True, timeout=10
+        )
+
+    try:
+        head = git("rev-parse", "--short", "HEAD")
+        if head.returncode != 0:
+            return "unknown"
+        dirty = git("diff", "--quiet", "HEAD").returncode != 0
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return head.stdout.strip() + (" + uncommitted changes" if dirty else "")
