@@ -1,5 +1,5 @@
-# Team mode (README "Team deployment"): PostgreSQL, the API, procrastinate workers and the
-# live 3D view, all from the image of docker/Dockerfile.
+# Team mode (docs/deployment.md, "Team deployment"): PostgreSQL, the API, procrastinate workers
+# and the live 3D view, all from the image of docker/Dockerfile.
 #   export CMPDB_ADMIN_KEY=... POSTGRES_PASSWORD=...
 #   docker compose -f docker/compose.yaml up -d --build --scale worker=4
 # Only the API is published (http://localhost:8000/api/v1); it serves the live view,

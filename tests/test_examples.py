@@ -14,6 +14,9 @@ import pytest
 from bench.service import serving
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+README = EXAMPLES.parent / "README.md"
+#: Where the README's quick start finds `make run`'s service.
+README_BASE_URL = "http://127.0.0.1:8000"
 #: Each example's own limit [s]; this file takes about 15 s on this 2-core host.
 TIMEOUT_S = 120
 
@@ -73,3 +76,21 @@ def test_watch_job_prints_the_stream_to_its_end(service: tuple[str, str]) -> Non
     assert "status running" in lines and "execution 1: e_p" in out
     assert re.fullmatch(r"job \d+ succeeded", lines[-1]), lines[-1]
     assert lines[-2] == "status succeeded"  # the stream's last event, then the summary
+
+
+def test_the_readme_quick_start_runs_as_shown(tmp_path: Path) -> None:
+    """The README's Python block, against a fresh service on loopback with no key (as
+    `make run` starts it), only its URL changed: it stores, learns and prints the result."""
+    (block,) = re.findall(
+        r"^## Quick start\n.*?```python\n(.*?)```", README.read_text(), re.M | re.S
+    )
+    assert README_BASE_URL in block
+    with serving(f"sqlite:///{tmp_path / 'cmpdb.sqlite3'}") as base:
+        script = tmp_path / "quick_start.py"
+        script.write_text(block.replace(README_BASE_URL, base.removesuffix("/api/v1")))
+        done = subprocess.run(
+            [sys.executable, str(script)], capture_output=True, text=True, timeout=TIMEOUT_S
+        )
+    assert done.returncode == 0, done.stdout + done.stderr
+    (mean_mm,) = re.findall(r"^succeeded learned ([\d.]+) mm mean error$", done.stdout, re.M)
+    assert float(mean_mm) < 1.0  # e_c is a mean of 1 mm per step

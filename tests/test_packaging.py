@@ -226,7 +226,7 @@ def test_make_run_installs_the_service_without_dev_tools() -> None:
     makefile = (ROOT / "Makefile").read_text()
     variables = dict(re.findall(r"^(\w+) :?= (.*)$", makefile, re.M))
     run_extras = variables["RUN_EXTRAS"].split(",")
-    # The embedded default: the API, its viewer child, and the README's `cmpdb reproduce`.
+    # The embedded default: the API, its viewer child, and docs/learning.md's `cmpdb reproduce`.
     assert set(run_extras) == {"server", "viewer", "reports"}
     rules = dict(re.findall(r"^(\S+):(.*)$", makefile, re.M))
     assert rules["run"].split() == ["$(RUN_STAMP)"]

@@ -1,7 +1,7 @@
-"""The README's local example commands run as shown: each ``cmpdb`` line of its ``sh``
-blocks (outside "Team deployment", which needs Docker and tests/deploy checks) is run from
-an empty folder through the installed ``cmpdb`` script, and must exit 0 and write its
-``--out`` folder's JSON."""
+"""The local example commands of docs/learning.md (the README links to it) run as shown: each
+``cmpdb`` line of its ``sh`` blocks (outside a "Team deployment" section, which needs Docker
+and tests/deploy checks) is run from an empty folder through the installed ``cmpdb`` script,
+and must exit 0 and write its ``--out`` folder's JSON."""
 
 from __future__ import annotations
 
@@ -14,12 +14,12 @@ from pathlib import Path
 
 import pytest
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+PAGE = Path(__file__).resolve().parents[1] / "docs" / "learning.md"
 CMPDB = Path(sys.executable).with_name("cmpdb")
 
 
 def readme_commands() -> list[list[str]]:
-    text = README.read_text()
+    text = PAGE.read_text()
     text = re.sub(r"^## Team deployment\n.*?(?=^## |\Z)", "", text, flags=re.M | re.S)
     commands = []
     for block in re.findall(r"```sh\n(.*?)```", text, re.S):

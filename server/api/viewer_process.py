@@ -1,8 +1,8 @@
 """The live view in its own process, reading the jobs tables.
 
 viser's server threads (polling, 40 Hz pose updates, trajectory decoding) would share the
-API process's GIL and lengthen request latency while a job streams (measured: health p99
-25 ms with the view in-process, 16 ms without). In a child process they cost the API
+API process's GIL and lengthen request latency while a job streams
+(docs/decisions/viewer-process.md). In a child process they cost the API
 nothing; the child stops when the API's end of the pipe closes. It listens on loopback only:
 browsers reach it through the API's key-checked proxy (server.api.viewer_proxy).
 """

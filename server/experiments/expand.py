@@ -26,7 +26,7 @@ from server.learning.validation import FloatArray
 
 #: Learning order of the warm run. Fig. 4's Roman numerals are not legible in our copy of
 #: the paper; we alternate opposite sides so each new query is as far as possible from what
-#: is known (0 deg, 180, 90, 270, then the diagonals).
+#: is known (0 deg, 180, 90, 270, then the diagonals; docs/decisions/exp2-learning-order.md).
 WARM_ORDER = (0, 4, 2, 6, 1, 5, 3, 7)
 INTERIOR_ANGLE_RAD = np.pi / 8  # 22.5 degrees, between targets 0 and 1
 

@@ -16,39 +16,28 @@ Force measures (all from mj_contactForce, |net force on the robot|): the raw pea
 step), the peak of the 10 ms mean, the impulse, and the strike speed (face's z velocity on
 the step before the first contact). The raw peak is the solver's: a steel face on wood is
 stiffer than a 1 ms step resolves (``server.learning.robots.scenes``), so it follows the
-contact time constant (2 ms: CMP 936 N, stiff 572 N; 4 ms: 545, 257 N). The 10 ms mean is
-the momentum handed over in the impact plus what the controller pushes in the next
-milliseconds, i.e. what the paper's *estimated* (joint-torque based, low bandwidth) force
-shows (a 10 ms mean is -3 dB at 44 Hz); it moves < 10 % between 2 and 4 ms (CMP 170 / 182 N,
-stiff 140 / 132 N).
+contact time constant. The 10 ms mean is the momentum handed over in the impact plus what
+the controller pushes in the next milliseconds, i.e. what the paper's *estimated*
+(joint-torque based, low bandwidth) force shows; it hardly moves with the time constant
+(docs/decisions/hammer-and-table.md).
 
 Learning with the table, eq. 13 also learns from the contact phase, where the table holds
 the arm and hammer up and stops the face while the desired path still moves down (e_dot
-points down). So the TP there lacks the upward torque of free flight, and the basis functions
-carry that into the last ~20 ms of the swing: run without the table, the table-learned TP
-drives the face 54 mm under the table top by 0.8 s (the in-air learned TP: < 2 mm). At the
-same pre-contact mean error the CMP then strikes faster than the stiff controller (0.88 vs
-0.36 m/s). Ablation (``learned_in_air``): the same strike learned with the hammer and no
-table, run on the table, against the stiff preset matched to *its* pre-contact error: both
-strike at about the same speed (0.33 vs 0.38 m/s), the equal-speed comparison the matched
-errors are meant to give. Ablation (``learned_free_space``): learned on the table with the
-opt-in ``learn_in_contact`` False (eq. 10 stops at each execution's first contact): the CMP
-strikes at the demonstrated speed (0.47 m/s), its matched stiff controller at 0.39, and the
-raw peak ratio is that speed ratio (1.19), as a momentum-set first step must be.
+points down), so at the same pre-contact error the CMP strikes faster than the stiff
+controller. Ablations, each against the stiff preset matched to *its* pre-contact error:
+``learned_in_air`` (the same strike learned with the hammer and no table, run on the table:
+both strike at about the same speed, the comparison the matched errors are meant to give)
+and ``learned_free_space`` (learned on the table with the opt-in ``learn_in_contact`` False:
+the CMP strikes at the demonstrated speed).
 
 The control experiment (``equal_speed``, :mod:`~server.experiments.impact`): the low
 gains and the matched stiff ones strike at the demonstrated speed from the same state, with
-a perfect feedforward. Their raw peaks are within a few % of each other (coman_arm 0.98);
-only the 10 ms mean and the impulse show the gains.
+a perfect feedforward; only the 10 ms mean and the impulse show the gains.
 
 iiwa14 diverges at the first impact: its hammer is held 0.25 m out from a 40 N m wrist (A6),
-and eq. 13's signal during the impact (beta_t = 1050 N s/m times the ~0.9 m/s the table takes
-out of the face) is 2.5-7 x the motor limits; the online TP saturates the wrist, the hammer
-pivots about it (13 cm error) and the weights run away. With the handle along +-y (the impact
-torque off A6) it converges in 3 iterations; so does the hammer as it is with
-``learn_in_contact`` False (3 iterations, 0.84 mm). But no stiff preset matches it (K_p x 100
-leaves 2.9 mm: position-only eq. 7 lets the stiff hammer pivot, and its handle hits the
-table), which ``stiff_matched`` says.
+eq. 13's signal during the impact is several times the motor limits, the online TP saturates
+the wrist and the weights run away. ``stiff_matched`` says whether a stiff run met the
+CMP's error. Every figure, and what it shows: docs/experiments.md.
 
 The unforeseen collision, run with the hammer, is :mod:`server.experiments.obstacle`.
 """

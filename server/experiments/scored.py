@@ -225,8 +225,8 @@ class Outcome:
 
 
 #: A stiff run counts as matched when its error is within this share of the CMP's; outside
-#: it the bisection stopped at a bound (iiwa14: K_p x 100 still misses, the hammer pivots
-#: about the wrist), and a force ratio compares controllers of different accuracy.
+#: it the bisection stopped at a bound, and a force ratio compares controllers of different
+#: accuracy (docs/decisions/stiff-matching.md).
 MATCH_TOLERANCE = 0.05
 
 

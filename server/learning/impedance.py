@@ -12,7 +12,8 @@ batch of movements costs one numpy call per term and control step.
 
 Conventions. e = p_d - p, e_dot = p_dot_d - p_dot, e_ddot = p_ddot_d - p_ddot, in the robot's
 base frame (== world frame for both shipped robots). The paper writes "+ N K_n q_dot" with a
-(negative-definite) gain; we write the damping's sign explicitly, so K_n >= 0 [N m s/rad].
+(negative-definite) gain; we write the damping's sign explicitly, so K_n >= 0 [N m s/rad]
+(docs/decisions/impedance-conventions.md).
 N = I - J^T (J^+)^T = I - J^+ J is the kinematic null-space projector, J^+ the pseudo-inverse
 damped by PINV_DAMPING_M2 (bounded at singular postures, negligible elsewhere): a null-space
 torque exerts no static force at the end effector. The motors saturate the *total* command,
@@ -30,9 +31,8 @@ from server.learning.learning_signal import LearningGains, signal_force
 from server.learning.robots.robot import ImpedanceGains
 from server.learning.validation import FloatArray, finite_array
 
-#: Damping of J J^T in the pseudo-inverse [m^2]. Both arms' J J^T have eigenvalues of
-#: 1e-2 to 1e-1 m^2 away from singularities (link lengths 0.2-0.4 m), so 1e-6 changes N by
-#: < 1e-4 there and keeps it bounded at a singularity.
+#: Damping of J J^T in the pseudo-inverse [m^2].
+# why: bounded N at a singularity, < 1e-4 change elsewhere (docs/decisions/pinv-damping.md)
 PINV_DAMPING_M2 = 1e-6
 _DAMPING = PINV_DAMPING_M2 * np.eye(3)
 

@@ -22,11 +22,12 @@ from server.learning.tp import TorquePrimitive
 from server.learning.validation import FloatArray, positive
 
 #: A TP beyond this many times a motor's limit is not a torque this robot can give: learning
-#: has run away (the same factor bounds imported TPs).
+#: has run away (the same factor bounds imported TPs; docs/decisions/divergence.md).
 TP_LIMIT_FACTOR = 10.0
 #: A generalized estimate whose fixed-TP execution is within this many times e_c is treated
 #: as a TP learned once (``_as_learned_once``); a worse one, an extrapolation far from the
 #: examples, is learned from P_0, whose larger gains get there sooner.
+# why: with 3, 13 of 34 such starts of bench/expand200 stalled (docs/decisions/warm-start.md)
 WARM_START_BELOW = 10.0
 
 
@@ -37,7 +38,7 @@ class LearningConfig:
     ``mean_error_m``: e_c of eq. 14 as a mean per step, e_c = L * mean_error_m [m].
     ``max_iterations``: the most executions, the check of a converged TP included.
     ``lam``, ``p0``: lambda and the initial covariance P_0 of eq. 11 (paper: 0.995 and 1;
-    the default lambda is 0.999 per 1 ms step, see ``rls.DEFAULT_LAMBDA``).
+    the default lambda is 0.999 per 1 ms step: docs/decisions/lambda-per-step.md).
     """
 
     mean_error_m: float = 1e-3
@@ -48,11 +49,9 @@ class LearningConfig:
     growth_patience: int = 3
     #: A learning execution with e_p below this many times e_c has its end-of-execution TP
     #: executed once with the weights fixed, and that check decides. The paper stops when a
-    #: learning execution meets e_c (1.0 here); the TP it stores is then checked too. From
-    #: 1.5 the check also catches a TP that tracks better fixed than while it was learned
-    #: (usually: 11-37 % lower e_p over a 3 s coman_arm reach's executions, though one warm
-    #: start read 0.92 mm learning, 1.02 fixed): learning matrix median 4 -> 3 executions on both
-    #: robots, every movement still converging; each failed check costs one execution.
+    #: learning execution meets e_c (1.0 here); the TP it stores is then checked too.
+    # why: a fixed TP usually tracks better than while it learned, so 1.5 stops one execution
+    # sooner (docs/decisions/convergence-check.md)
     check_below: float = 1.5
 
     def __post_init__(self) -> None:
@@ -163,8 +162,7 @@ def _as_learned_once(regression: RecursiveRegression, plan: ExecutionPlan) -> No
     """Advance P by one execution of eq. 11 (weights untouched): the covariance of a TP
     learned once. A good estimate (a generalized TP close to e_c) is not a blank TP: from
     P_0 the first learning execution's gains are those of learning from zero and undo it
-    (measured on iiwa14: 1.2 mm with the estimate fixed, 3.4 mm after learning from P_0;
-    4 of 8 warm-started 3 s reaches then miss e_c in 15 executions, none with this)."""
+    (docs/decisions/warm-start.md)."""
     regression.shared_iteration_gains(plan.schedule(regression.lam))
 
 

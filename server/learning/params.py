@@ -25,10 +25,10 @@ ENGINES = {"exact": "batch", "reference": "reference"}
 DEFAULT_ENGINE = "exact"
 
 #: Named parameter sets. ``paper``: the paper's lambda = 0.995, P_0 = 1 and
-#: beta_t / alpha_t = 0.5 s, no lead; its alpha_t = 1 is in the units of CoMan's controller,
-#: which the paper does not give, so alpha_t is scaled to the impedance: alpha_t = r K_p with
-#: the robot's rate r (see ``LEARNING_RATE``). ``default``: the same method and values
-#: except lambda = 0.999 per 1 ms step (``rls.DEFAULT_LAMBDA`` says why) and its own r.
+#: beta_t / alpha_t = 0.5 s, no lead, with alpha_t = r K_p (the robot's rate r, see
+#: ``LEARNING_RATE``). ``default``: the same method and values except lambda = 0.999 per 1 ms
+#: step (``rls.DEFAULT_LAMBDA``) and its own r.
+# why: the paper's alpha_t = 1 is in units it does not give (docs/decisions/learning-rate.md)
 PRESETS = ("default", "paper")
 #: beta_t / alpha_t [s] of the paper (alpha_t = 1, beta_t = 0.5).
 PAPER_BETA_OVER_ALPHA_S = 0.5
@@ -76,14 +76,9 @@ class LearningParams:
         return {**{f"learning_{k}": v for k, v in values.items()}, "engine": engine}
 
 
-#: alpha_t / K_p per robot and preset, chosen on the learning matrix
-#: (server/experiments/matrix.py: 20 movements of 0.3-5 s, 2-25 cm, 3-D, arcs, 100 Hz-1 kHz
-#: and jittered demonstrations, payloads 0-1.5 kg), never on one experiment;
-#: beta_t / alpha_t = 0.5 s throughout.
-#: ``default`` (lambda = 0.999): coman_arm 0.6 converges on all 20 (0.5 leaves the slowest
-#: at 11 executions, 0.7 misses one); iiwa14 0.7 (0.5-1.0 all converge, 1.4 does not).
-#: ``paper`` (lambda = 0.995): coman_arm 0.3 (0.35-0.5 leave the 1 kg / 2 s movement on a
-#: plateau just above e_c), iiwa14 0.5 (0.4-0.6 converge on all 20).
+#: alpha_t / K_p per robot and preset; beta_t / alpha_t = 0.5 s throughout.
+# why: chosen on the 20 movements of the learning matrix, never on one experiment
+# (docs/decisions/learning-rate.md)
 LEARNING_RATE = {
     "default": {"coman_arm": 0.6, "iiwa14": 0.7},
     "paper": {"coman_arm": 0.3, "iiwa14": 0.5},

@@ -7,7 +7,8 @@ eps_j is the learning signal of eq. 13, in server/learning/learning_signal.py.
 
 The seed's eq. (11) is garbled; we implement the standard locally weighted RLS form above.
 Bases with psi_i < PSI_FLOOR are skipped (neither P nor w change): with psi -> 0, eq. 11
-reduces to P / lambda and P would grow without bound while the basis is inactive.
+reduces to P / lambda and P would grow without bound while the basis is inactive
+(docs/decisions/eq11-standard-form.md).
 
 Eq. 11 never sees the error, only psi(s(t)), and s is time-driven, so the covariance path of
 a whole iteration is known in advance. With Q = 1/P, eq. 11 is Q <- lambda Q + psi, i.e.
@@ -30,11 +31,9 @@ from server.learning.validation import FloatArray, finite_array
 #: The paper's forgetting factor of eq. 11 (RecursiveRegression's default).
 LAMBDA = 0.995
 #: The learner's default, per 1 ms control step: a memory of dt / (1 - lambda) = 1 s. The
-#: paper's 0.995 is per sample at a rate it does not give; at our 1 kHz it is a 0.2 s memory,
-#: and learning that goes on after converging diverges again (measured: iiwa14, 3 s reach,
-#: 0.25 mm -> 16 mm in 8 more executions; 1-2 of 8 warm-started 3-5 s reaches on coman_arm
-#: and 5 of 8 on iiwa14 fail), while 0.999 converges monotonically (0.05 mm after 14
-#: executions) and learns every warm-started reach. The ``paper`` preset keeps 0.995.
+#: ``paper`` preset keeps 0.995.
+# why: 0.995 at 1 kHz is a 0.2 s memory, and learning diverges again after converging
+# (docs/decisions/lambda-per-step.md)
 DEFAULT_LAMBDA = 0.999
 
 

@@ -28,7 +28,7 @@ from tests.deploy.compose_check import (
 )
 from tests.deploy.compose_check import compose_problems as _compose_problems
 
-#: What `docker compose` would read from the shell in the README's steps.
+#: What `docker compose` would read from the shell in docs/deployment.md's steps.
 SHELL_ENV = {"CMPDB_ADMIN_KEY": "test-admin-key", "POSTGRES_PASSWORD": "pg-test-password"}
 HEALTH_PATHS = api_paths(health.router)
 CLI = typer.main.get_command(app)

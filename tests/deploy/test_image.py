@@ -17,7 +17,7 @@ from tests.deploy.dockerfile import ROOT, Stage, ignore_patterns, stages
 from tests.deploy.lockfile import LOCK_PATH, installed_closure, project_requirements, read_pins
 
 HEALTH_PATHS = api_paths(health.router)
-#: Where `make` points MENAGERIE_ROOT, and what the README's --build-context names.
+#: Where `make` points MENAGERIE_ROOT, and what docs/deployment.md's --build-context names.
 LOCAL_MENAGERIE = ROOT.parent / "shared" / "menagerie"
 
 

@@ -1,4 +1,5 @@
-"""The README's "Team deployment" commands name services, commands and routes that exist."""
+"""The "Team deployment" commands of docs/deployment.md name services, commands and routes that
+exist."""
 
 from __future__ import annotations
 
@@ -18,15 +19,17 @@ from tests.deploy.compose_check import (
     parse_command,
 )
 
+#: The page that holds the team-deployment steps (the README links to it).
+DEPLOYMENT = "docs/deployment.md"
 CLI = typer.main.get_command(app)
 ROUTES = api_paths(health.router, cmps.router)
 
 
 @pytest.fixture(scope="module")
 def section() -> str:
-    text = (ROOT / "README.md").read_text()
+    text = (ROOT / DEPLOYMENT).read_text()
     match = re.search(r"^## Team deployment\n(.*?)(?=^## |\Z)", text, re.M | re.S)
-    assert match, "README.md has no '## Team deployment' section"
+    assert match, f"{DEPLOYMENT} has no '## Team deployment' section"
     return match.group(1)
 
 

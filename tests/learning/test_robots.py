@@ -136,8 +136,8 @@ def _reach_stats(robot: Robot, gains: ImpedanceGains, offset: np.ndarray) -> tup
 
 
 def test_coman_presets_on_all_eight_reaches() -> None:
-    """The GAINS docstring's figures: low misses by >= 1 cm mean, stiff by a few mm; neither
-    exceeds 8 % of a motor's limit or comes within 0.3 rad of a joint limit."""
+    """The figures of docs/decisions/gain-presets.md: low misses by >= 1 cm mean, stiff by a
+    few mm; neither exceeds 8 % of a motor's limit or comes within 0.3 rad of a joint limit."""
     robot = load_robot("coman_arm")
     for offset in reach_offsets_m(8, REACH_RADIUS_M):
         low_mean_m, _ = _reach_stats(robot, robot.gains["low"], offset)

@@ -31,7 +31,7 @@ class DatabaseProbe:
     request never waits for a check unless the last one is older than ``HEALTH_DB_STALE_S``
     (a first request, or an idle service): the check runs in a worker thread, which under
     load waits for the GIL behind the event loop, and a health request queued behind it
-    measured 1 s at the 99th percentile of the load benchmark.
+    waited for it (docs/decisions/health-probe.md).
     """
 
     checked_at: float = -math.inf

@@ -7,9 +7,9 @@ so the log marginal likelihood is the sum over outputs (Rasmussen & Williams eq.
     d/dtheta = tr((A A^T - P K^-1) dK/dtheta) / 2,      A = K^-1 Y
 
 scikit-learn's ``GaussianProcessRegressor`` computes the same sum but forms an (n, n, P)
-tensor per evaluation (0.12 s at n = 100, P = 210 on this machine). Summing over outputs
-first leaves (n, n) matrices only, so hyperparameters are optimised here with sklearn's kernel
-objects and L-BFGS-B, and the posterior is then built by sklearn with ``optimizer=None``.
+tensor per evaluation. Summing over outputs first leaves (n, n) matrices only, so
+hyperparameters are optimised here with sklearn's kernel objects and L-BFGS-B, and the
+posterior is then built by sklearn with ``optimizer=None`` (docs/decisions/gpr-outputs.md).
 """
 
 from __future__ import annotations
@@ -35,11 +35,8 @@ NEIGHBOUR_SHARE = 0.5
 NOISE_BOUNDS = (1e-6, 1e-1)
 NOISE_INITIAL = 1e-4
 #: The length scale a fit starts from, and keeps while there are too few examples to fit
-#: (``model.min_examples_to_fit``): twice the examples' spread, a smooth prior. Learned TPs
-#: vary almost affinely with the goal (measured on the 8 reach TPs of coman_arm: 79 % of
-#: their variance is the first harmonic over the direction, 2 % the second), and a long RBF
-#: length scale interpolates such a function nearly as a plane. Measured on the expand
-#: protocol over six learning orders: warm iterations 20-22 with 2.0 against 21-24 with 1.0.
+#: (``state.min_examples_to_fit``): twice the examples' spread, a smooth prior.
+# why: learned TPs vary almost affinely with the goal (docs/decisions/gpr-length-scale.md)
 DEFAULT_LENGTH_SCALE = 2.0
 #: Added to K's diagonal on top of the white kernel, as sklearn's ``alpha`` does.
 JITTER = 1e-10
@@ -58,8 +55,7 @@ def length_scale_floor(X: FloatArray) -> float:
     Below about half the spacing of the examples, neighbouring examples are uncorrelated and
     the posterior mean is the examples' mean everywhere except on top of them. Maximum
     likelihood can still prefer that "all noise" optimum when the outputs have a few sharp
-    features (measured: 8 learned reach TPs, fitted from some starts to l = 0.01, left the
-    22.5 degree query at 27.9 mm instead of 0.68 mm). The floor is NEIGHBOUR_SHARE times the
+    features (docs/decisions/gpr-length-scale.md). The floor is NEIGHBOUR_SHARE times the
     median nearest-neighbour distance; it shrinks as the database grows denser.
     """
     d2 = np.sum((X[:, None, :] - X[None, :, :]) ** 2, axis=-1)

@@ -8,7 +8,8 @@ and O(n P) memory. Adding or removing an example is a new tree (O(n log n), ~ms 
 It is an approximation: the examples beyond the neighbourhood are dropped, which the
 posterior mean hardly notices once the neighbourhood surrounds the query (the nearest
 examples screen the rest), while the latent std, which every example lowers, comes out
-larger than the exact one. Measured on ``bench/gpr.py``'s family: tests/learning/test_gpr_scale.py.
+larger than the exact one. Measured against exact GPR: docs/decisions/local-gpr.md and
+tests/learning/test_gpr_scale.py.
 """
 
 from __future__ import annotations
@@ -24,16 +25,9 @@ from server.learning.gpr.posterior import Posterior, gram, kernel
 from server.learning.gpr.rows import Rows
 from server.learning.validation import FloatArray
 
-#: Examples per local fit. Measured against exact GPR at 3,000 CMPs of bench/gpr.py's family
-#: (200 held-out queries; mean: RMS relative to the exact one's; std: median local / exact,
-#: Spearman rho of the two; posterior time per query, one thread):
-#:   m =  64: mean 5.5e-4, std x3.3, rho 0.70, 0.21 ms
-#:   m = 128: mean 3.2e-4, std x2.4, rho 0.82, 0.33 ms
-#:   m = 256: mean 1.6e-4, std x1.8, rho 0.90, 1.0 ms
-#:   m = 512: mean 1.2e-4, std x1.5, rho 0.93, 4.3 ms
-#: The mean is far inside the 2 % bound at any m. The latency tail decides: full predict at
-#: 10,000 CMPs, interleaved on this shared 2-core machine, p50 / p99 0.64 / 1.3 ms at 128,
-#: 0.84 / 4.9 ms at 192, 1.3 / 5.3 ms at 256, against the 5 ms p99 budget.
+#: Examples per local fit.
+# why: the mean is within 2 % of exact at any m; 128 keeps p99 under 5 ms at 10,000 CMPs
+# (docs/decisions/local-gpr.md)
 N_NEIGHBOURS = 128
 
 

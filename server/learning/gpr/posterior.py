@@ -10,13 +10,8 @@ Methods (``method`` of ``GprModel.fit``):
 * ``exact`` (``exact.py``): eq. 16 as it stands, with rank-one Cholesky updates.
 * ``local`` (``local.py``): exact GPR on the nearest examples of each query.
 
-Why local above ``EXACT_MAX_EXAMPLES``: exact GPR, even with every solve cached, needs
-L^-1 k for the std, O(n^2) per query (10,000 examples: 5e7 flops, and 0.8 GB for L alone);
-its p99 reaches 4-5 ms at 3,000. Inducing points (SoR/FITC, m << n) are O(m^2) per query,
-but the fitted noise floor (n^2 = 1e-6 on smooth synthetic CMPs) makes their std the Nyström
-residual rather than the posterior's, and they need their own update algebra. Local GPR costs
-O(m^3) per query whatever n, keeps the exact mean to ~3e-4 (measured, ``local.py``), and an
-added example is one row and a new KD-tree.
+Why local above ``EXACT_MAX_EXAMPLES``, and not inducing points:
+docs/decisions/local-gpr.md.
 """
 
 from __future__ import annotations

@@ -25,9 +25,9 @@ from server.learning.validation import FloatArray
 #: An output is constant when its range over the examples is below this share of its size:
 #: round-off differences (~1e-15) must not become unit-variance noise after normalisation.
 CONSTANT_RELATIVE = 1e-9
-#: Up to this many examples the default method is exact eq. 16; above, local GPR. Measured
-#: with bench/gpr.py (4-D, 218 outputs): exact query p99 1.2 ms at 1,000 and 4.9 ms at 3,000
-#: (O(n^2) per query, n^2 doubles of memory), local ~1 ms at any size.
+#: Up to this many examples the default method is exact eq. 16; above, local GPR.
+# why: exact costs O(n^2) per query, p99 4.9 ms at 3,000; local ~1 ms at any size
+# (docs/decisions/local-gpr.md)
 EXACT_MAX_EXAMPLES = 2000
 
 Method = Literal["auto", "exact", "local"]
@@ -39,10 +39,9 @@ def min_examples_to_fit(n_dims: int) -> int:
 
     With few examples the mean-removed outputs look anti-correlated (two examples are exactly
     +-1 after normalisation), so maximum likelihood picks length scales far below the example
-    spacing: std ~ prior everywhere, useless for interpolation and for active selection.
-    Measured on the 2-D synthetic family: degenerate fits up to 5 examples, sound from 6.
-    Below 2 K + 2 the defaults hold: s^2 = 1, l = ``DEFAULT_LENGTH_SCALE`` (twice the
-    examples' spread), noise 1e-4.
+    spacing: std ~ prior everywhere, useless for interpolation and for active selection
+    (docs/decisions/gpr-length-scale.md). Below 2 K + 2 the defaults hold: s^2 = 1,
+    l = ``DEFAULT_LENGTH_SCALE`` (twice the examples' spread), noise 1e-4.
     """
     return 2 * n_dims + 2
 

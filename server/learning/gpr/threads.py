@@ -1,9 +1,9 @@
 """Single-threaded BLAS around GPR work, safe under concurrent callers.
 
 The matrices here are small (n <= ~1000): BLAS threads gain little on them, and on a loaded
-2-core machine OpenBLAS's spinning threads made a 1,000-example fit 7x slower (14.6 s vs
-2.1 s measured). The limit is process-wide, so overlapping users are reference-counted: the
-first sets it, the last restores the previous setting.
+machine OpenBLAS's spinning threads cost far more (docs/decisions/blas-single-thread.md). The
+limit is process-wide, so overlapping users are reference-counted: the first sets it, the
+last restores the previous setting.
 
 A service pins the limit once for its whole process (:func:`pin_single_threaded_blas`):
 setting and restoring it around every prediction cost a fifth of a /generalize request.

@@ -9,10 +9,10 @@ its first-step force is set by the solver's time constant (``scenes.SCENE_SOLREF
 
 How. MuJoCo's contact reference is per unit mass: with the direct solref (-K, -B) the
 penetration r obeys r'' = -K r - B r' for any impedance d, and statics hold k / (1 - d)
-(measured: d = 0.001 gives 40,040 N/m for 40,000; impact peaks within 0.1 % of v sqrt(k m)).
-So K = k / m_eff, with m_eff the arm's effective mass along the contact normal at the posture
-where it touches, and d = 0.001: a spring of k [N/m] for that arm, there. ISO/TS 15066's
-model has no damping; ``damping_ratio`` 0 keeps it so (B = 2 zeta sqrt(K)).
+(tests/learning/test_body_region.py; docs/decisions/body-region-spring.md). So K = k / m_eff,
+with m_eff the arm's effective mass along the contact normal at the posture where it
+touches, and d = 0.001: a spring of k [N/m] for that arm, there. ISO/TS 15066's model has
+no damping; ``damping_ratio`` 0 keeps it so (B = 2 zeta sqrt(K)).
 """
 
 from __future__ import annotations

@@ -12,10 +12,9 @@ from server.learning.robots.robot import ImpedanceGains, Robot
 NAME = "coman_arm"
 MODEL_FILE = "coman_arm.xml"
 
-#: Gain presets, measured with a 1 s min-jerk 14 cm reach from home in the 8 horizontal
-#: directions and no torque primitive (tests/learning/test_robots.py checks them): ``low``
-#: misses by 12-33 mm mean (gravity sag + Coulomb friction), ``stiff`` (15x K_p) by 1.0-3.2 mm;
-#: neither saturates a motor (peak < 8 % of the limit) or comes within 0.3 rad of a limit.
+#: ``low`` (compliant) and ``stiff`` (15x K_p) impedance presets.
+# why: without a TP low misses a 14 cm reach by 12-33 mm, stiff by 1.0-3.2 mm, neither near a
+# motor or joint limit (docs/decisions/gain-presets.md; tests/learning/test_robots.py)
 GAINS = {
     "low": ImpedanceGains(kp_n_per_m=500.0, kd_ns_per_m=40.0, kn_nms_per_rad=1.0),
     "stiff": ImpedanceGains(kp_n_per_m=7500.0, kd_ns_per_m=170.0, kn_nms_per_rad=1.0),

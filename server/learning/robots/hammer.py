@@ -1,14 +1,11 @@
 """The hammer the ``*_hammer`` scenes hold: a 16 oz claw hammer as two solid cylinders.
 
-Source. The head is a 16 oz (0.454 kg) head, the usual carpenter's nail-hammer size (nail
-hammers are sold by nominal head weight, 7-32 oz); it is modelled as a solid steel cylinder
-(7850 kg/m^3, the density of carbon steel) 0.10 m long, whose radius follows from the mass.
-The handle is hickory, the traditional handle wood: specific gravity 0.72 at 12 % moisture
-(shagbark hickory, USDA Forest Products Laboratory, Wood Handbook, table 5-3a), a solid
-cylinder of 28 mm diameter, 0.25 m from the grip to the head's axis. The inertias are those
-of solid cylinders about their centres (axial m r^2 / 2, transverse m (3 r^2 + h^2) / 12);
-the claw, the eye and the handle's taper are left out. The controller is never told any of
-this: the torque primitive has to learn it, with the arm's own dynamics.
+The head is a solid steel cylinder (7850 kg/m^3) 0.10 m long whose radius follows from its
+16 oz; the handle is hickory (720 kg/m^3), 28 mm across, 0.25 m from the grip to the head's
+axis. The inertias are those of solid cylinders about their centres (axial m r^2 / 2,
+transverse m (3 r^2 + h^2) / 12); the claw, the eye and the handle's taper are left out. The
+controller is never told any of this: the torque primitive has to learn it.
+Sources and why: docs/decisions/hammer-and-table.md.
 """
 
 from __future__ import annotations

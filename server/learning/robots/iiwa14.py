@@ -18,16 +18,16 @@ NAME = "iiwa14"
 MENAGERIE_ROBOT = "kuka_iiwa_14"
 MENAGERIE_ENTRY = "iiwa14"
 TIMESTEP_S = 0.001
-#: Reflected rotor inertia [kg m^2], assumed (the menagerie model has none). Without it link 7
-#: (1e-3 kg m^2 about its axis) makes any explicit joint damping above ~2 N m s/rad unstable at
-#: 1 ms; a geared drive has this much and more, so it is also the more faithful model.
+#: Reflected rotor inertia [kg m^2], assumed (the menagerie model has none).
+# why: without it link 7 makes joint damping above ~2 N m s/rad unstable at 1 ms
+# (docs/decisions/iiwa14-armature.md)
 ARMATURE_KG_M2 = 0.1
 #: Elbow bent, wrist bent, away from the singular stretched posture and from joint limits.
 HOME_QPOS = np.array([0.0, 0.6, 0.0, -1.4, 0.0, 1.0, 0.0])
 
-#: Measured like coman_arm's presets (1 s min-jerk 14 cm reaches, zero TP): ``low`` misses by
-#: ~28 mm mean (the 30 kg arm sags), ``stiff`` (15x K_p) by ~2 mm. K_q holds the 4 self-motion
-#: DOF: with K_q = 0 gravity drives them into joint 6's limit within 2 s (tested).
+#: ``low`` (compliant) and ``stiff`` (15x K_p) impedance presets, with a posture spring K_q.
+# why: low misses a reach by ~28 mm, stiff by ~2 mm (docs/decisions/gain-presets.md); without K_q
+# gravity drives the 4 self-motion DOF into a limit (docs/decisions/iiwa14-posture-spring.md)
 GAINS = {
     "low": ImpedanceGains(
         kp_n_per_m=3000.0, kd_ns_per_m=300.0, kn_nms_per_rad=10.0, kq_nm_per_rad=50.0

@@ -17,15 +17,10 @@ geoms never collide (contype 0); iiwa14's (contype 1) hit the scene too.
 
 Contact with the scene: ``SCENE_SOLREF`` = (2 ms, 1), the stiffest time constant MuJoCo
 integrates at the arms' 1 ms step (it clamps any shorter one to 2 steps, ``refsafe``),
-critically damped; ``solimp`` is MuJoCo's default (impedance 0.9-0.95 over 1 mm). Why the
-stiffest: a steel face on a wooden table top is stiffer than any 1 ms step resolves. Wood
-across the grain has E ~ 1 GPa (red oak: E_L 12.5 GPa, E_R / E_L 0.15, E_T / E_L 0.08; USDA
-Wood Handbook, tables 5-1, 5-3), a flat 13.6 mm face on it k = 2 a E / (1 - nu^2) ~ 3e7 N/m,
-and with ~1 kg behind the face the contact lasts pi sqrt(m / k) ~ 0.6 ms. So the first-step
-peak force is set by the solver's time constant (MuJoCo's default 20 ms is a soft, rubbery
-surface), not by the materials: the protocol also reports a 10 ms mean, which is not
-(``server.experiments.hammer``). Critical damping: wood is lossy and a hammer does not
-bounce off a table (restitution not modelled).
+critically damped; ``solimp`` is MuJoCo's default (impedance 0.9-0.95 over 1 mm). The
+stiffest, because a steel face on a wooden table top (a ~0.6 ms contact) is stiffer than any
+1 ms step resolves: the first-step peak force is the solver's, and the protocol also reports
+a 10 ms mean, which is not (``server.experiments.hammer``; docs/decisions/hammer-and-table.md).
 """
 
 from __future__ import annotations

@@ -42,12 +42,9 @@ class PerStepEngine:
 
     ``learn_in_contact`` False (opt-in, a deviation from the paper): eq. 10 stops at the
     first step of an execution that ends with the robot touching the scene, for the rest of
-    that execution. Why: from the contact on the scene, not the TP, moves the arm, and eq. 13
-    there teaches the TP to push into it (a hammer learned on its table strikes at 0.88 m/s
-    where the demonstration struck at 0.48; stopped at the first contact, 0.47). Only
-    skipping the steps in contact is not enough: a struck face bounces, and the steps off the
-    table in between teach the same push (0.63 m/s). Without contact it is the paper's
-    method, step for step.
+    that execution: from the contact on the scene, not the TP, moves the arm, and eq. 13
+    there teaches the TP to push into it (docs/decisions/learn-in-contact.md). Without contact
+    it is the paper's method, step for step.
     """
 
     def __init__(

@@ -119,8 +119,8 @@ def plans_for(robot: Robot, dmps: Sequence[Dmp], n_basis: int = 30) -> list[Exec
 
 #: How far a DMP may start from the robot's home end effector and still be learned [m].
 #: Every execution starts at rest in the home posture, so the gap is an error at t = 0 that
-#: no TP can remove; measured on a 1 s coman_arm reach: 2 mm converged in 7 executions,
-#: 4 mm never (15 executions, 1.75 mm mean error for e_c's 1 mm).
+#: no TP can remove.
+# why: 2 mm converged on a 1 s reach, 4 mm never did (docs/decisions/max-start-gap.md)
 MAX_START_GAP_M = 2e-3
 
 
