@@ -214,7 +214,7 @@ def reproduce_all(
     if results is not None:
         command = _command_line(out, robot, workers, engine, results)
         page = results_markdown(
-            report, comparison, command=command, commit=_commit(), out_dir=str(out)
+            report, comparison, command=command, commit=_commit(results), out_dir=str(out)
         )
         results.parent.mkdir(parents=True, exist_ok=True)
         results.write_text(page)
@@ -239,9 +239,10 @@ def _command_line(
     return " ".join([*argv, "--results", str(results)])
 
 
-def _commit() -> str:
-    """The checkout's commit (short), "+ uncommitted changes" when tracked files differ from
-    it, or "unknown" outside a git checkout (an installed package)."""
+def _commit(results: Path) -> str:
+    """The checkout's commit (short), "+ uncommitted changes" when tracked files other than
+    ``results`` (the page being rewritten) differ from it, or "unknown" outside a git
+    checkout (an installed package)."""
     import subprocess
 
     root = Path(__file__).resolve().parents[3]
@@ -251,11 +252,13 @@ def _commit() -> str:
             ["git", "-C", str(root), *args], capture_output=True, text=True, timeout=10
         )
 
+    page = results.resolve()
+    others = [f":(exclude){page.relative_to(root)}"] if page.is_relative_to(root) else []
     try:
         head = git("rev-parse", "--short", "HEAD")
         if head.returncode != 0:
             return "unknown"
-        dirty = git("diff", "--quiet", "HEAD").returncode != 0
+        dirty = git("diff", "--quiet", "HEAD", "--", ".", *others).returncode != 0
     except (OSError, subprocess.SubprocessError):
         return "unknown"
     return head.stdout.strip() + (" + uncommitted changes" if dirty else "")
