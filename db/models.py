@@ -83,6 +83,10 @@ class CmpRecord(Base):
     query: Mapped[list[float]]
     #: ``Dmp.to_dict()``: w Shape (D, N), y0 and g Shape (D,) [m], tau_s [s], alpha_z, ...
     dmp: Mapped[dict[str, Any]]
+    #: How the DMP fits its demonstrations: ``FitReport.to_dict()`` (the smoothing, residual,
+    #: noise assumed and per-demonstration spread [m]); None for CMPs stored before (0010),
+    #: made by code (expand) or imported without one.
+    fit: Mapped[dict[str, Any] | None] = mapped_column(NULLABLE_JSON)
     #: ``TorquePrimitive.to_dict()`` (w Shape (M, N) [N m], tau_s, alpha_s), None untrained.
     tp: Mapped[dict[str, Any] | None] = mapped_column(NULLABLE_JSON)
     #: Impedance gains the TP was learned with (kp_n_per_m, kd_ns_per_m, ...), None if none.

@@ -20,6 +20,7 @@ from db.models import CmpRecord, CmpStatus, Provenance
 from db.repository.cmp_queries import get_cmp, query_space_dim
 from db.repository.robots import get_robot
 from server.learning.cmp import Cmp
+from server.learning.demonstration import FitReport
 from server.learning.dmp import Dmp
 from server.learning.errors import InvalidInputError
 from server.learning.gpr.space import (
@@ -56,8 +57,10 @@ def create_cmp(
     e_p: float | None = None,
     mean_error_m: float | None = None,
     source_job_id: int | None = None,
+    fit: FitReport | None = None,
 ) -> CmpRecord:
-    """Insert a CMP of ``robot`` (whose row must exist) and return it with its id.
+    """Insert a CMP of ``robot`` (whose row must exist) and return it with its id; ``fit``:
+    how its DMP fits the demonstrations it was fitted to, when it was.
 
     Raises InvalidInputError when the query's dimension differs from that of the robot's
     CMPs in the same ``query_space``, or the DMP/TP do not fit the robot.
@@ -88,6 +91,7 @@ def create_cmp(
         query_dim=int(cmp.c.size),
         query=cmp.c.tolist(),
         dmp=cmp.dmp.to_dict(),
+        fit=None if fit is None else fit.to_dict(),
         tp=None if cmp.tp is None else cmp.tp.to_dict(),
         gains=_json_object("gains", gains) if gains is not None else None,
         e_p=_optional_error("e_p", e_p),

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from db.models import CmpRecord
-from server.api.schemas.cmps import CmpPublic, DmpModel, TpModel
+from server.api.schemas.cmps import CmpPublic, DmpModel, FitModel, TpModel
 from server.api.schemas.transfer import SCHEMA_VERSION, CmpExport
 
 
@@ -19,6 +19,7 @@ def cmp_public(record: CmpRecord) -> CmpPublic:
         provenance=record.provenance,
         version=record.version,
         dmp=DmpModel.model_construct(**record.dmp),
+        fit=None if record.fit is None else FitModel.model_construct(**record.fit),
         tp=None if record.tp is None else TpModel.model_construct(**record.tp),
         gains=record.gains,
         e_p=record.e_p,
@@ -38,6 +39,7 @@ def cmp_export(record: CmpRecord) -> CmpExport:
         query_space=record.query_space,
         query=record.query,
         dmp=DmpModel(**record.dmp),
+        fit=None if record.fit is None else FitModel(**record.fit),
         tp=None if record.tp is None else TpModel(**record.tp),
         gains=record.gains,
         e_p=record.e_p,

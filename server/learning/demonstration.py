@@ -14,7 +14,7 @@ disagreement in the shape, which the spread below is there to show.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -33,6 +33,12 @@ from server.learning.validation import FloatArray, bounded_array, increasing_tim
 
 #: The most demonstrations of one movement fitted together.
 MAX_DEMONSTRATIONS = 32
+#: The keys of ``FitReport.to_dict`` that hold one value per demonstration, and one in all.
+_PER_DEMONSTRATION = ("spread_mean_m", "spread_max_m", "durations_s")
+_SCALARS = ("residual_rms_m", "residual_max_m", "noise_rms_m")
+#: Bound of every number of a report read back [m or s]: a DMP's durations end at 1e4 s,
+#: and its positions at +-100 m, so no distance of a fit exceeds 1e3 m.
+_MAX_REPORTED = 1e4
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,6 +89,32 @@ class FitReport:
     @property
     def n_demonstrations(self) -> int:
         return len(self.durations_s)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], field: str = "fit") -> FitReport:
+        """The report of ``to_dict`` (an import's), checked: errors name ``field.<key>``."""
+        try:
+            n_demos, n_samples = data["n_demonstrations"], data["n_samples"]
+            lists = {key: data[key] for key in _PER_DEMONSTRATION}
+            scalars = {key: data[key] for key in _SCALARS}
+            smoothing = check_smoothing(data["smoothing"], f"{field}.smoothing")
+        except KeyError as exc:
+            raise InvalidInputError(f"{field}.{exc.args[0]}", "missing") from None
+        for key, value in (("n_demonstrations", n_demos), ("n_samples", n_samples)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise InvalidInputError(f"{field}.{key}", f"must be an integer >= 1, got {value!r}")
+        if n_demos > MAX_DEMONSTRATIONS:
+            raise InvalidInputError(
+                f"{field}.n_demonstrations", f"must be at most {MAX_DEMONSTRATIONS}"
+            )
+        values: dict[str, Any] = {}
+        for key, value in {**scalars, **lists}.items():
+            shape = (n_demos,) if key in lists else ()
+            array = bounded_array(f"{field}.{key}", value, shape, _MAX_REPORTED, "")
+            if np.any(array < 0.0):
+                raise InvalidInputError(f"{field}.{key}", "must be >= 0")
+            values[key] = tuple(float(v) for v in array) if shape else float(array)
+        return cls(smoothing=smoothing, n_samples=n_samples, **values)
 
     def to_dict(self) -> dict[str, Any]:
         return {

@@ -34,7 +34,10 @@ def test_create_fits_the_dmp_to_the_demonstration(api: TestClient) -> None:
     assert cmp["query"] == [0.1, 0.0] and cmp["query_space"] == "goal_offset"
     assert np.array(cmp["dmp"]["w"]).shape == (3, 20)
     demo = np.array(body["demonstration"]["positions"])
-    assert cmp["dmp"]["y0"] == demo[0].tolist() and cmp["dmp"]["g"] == demo[-1].tolist()
+    # The default fit (smoothing "auto") fits y0 and g with the weights, as noisy as any
+    # sample: measured 12 um from the first sample of this clean reach.
+    assert np.abs(np.array(cmp["dmp"]["y0"]) - demo[0]).max() < 1e-4  # 0.1 mm
+    assert np.abs(np.array(cmp["dmp"]["g"]) - demo[-1]).max() < 1e-4
     # The desired motion reproduces the demonstration.
     motion = api.get(f"{CMPS}/{cmp['id']}/trajectory", params={"dt": 0.01}).json()
     times = np.array(motion["times"])

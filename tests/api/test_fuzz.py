@@ -178,6 +178,8 @@ class Workflow(schema.as_state_machine()):  # type: ignore[misc]
             and isinstance(case.body, dict)
         ):
             case.body.update({key: _VALID[key] for key in _MADE_VALID})
+            # One of demonstration and demonstrations (the valid body has the first).
+            case.body.pop("demonstrations", None)
 
     def after_call(self, response: Response, case: Case) -> None:
         super().after_call(response, case)

@@ -1,4 +1,4 @@
-"""/cmps: create from a demonstration, list, read, patch (optimistic), delete, trajectory."""
+"""/cmps: create from demonstrations, list, read, patch (optimistic), delete, trajectory."""
 
 from __future__ import annotations
 
@@ -8,12 +8,11 @@ from fastapi import APIRouter, HTTPException, Query, Response
 from starlette.concurrency import run_in_threadpool
 
 from db.engine import Database
-from db.models import CmpRecord, CmpStatus, Provenance
+from db.models import CmpRecord, CmpStatus
 from db.repository import cmp_queries as queries
 from db.repository import cmps as repo
 from db.repository.access import record_event
 from db.repository.jobs import unfinished_jobs_of_cmp
-from db.repository.robots import ensure_robot
 from server.api.auth import WRITE_ACCESS, Admin
 from server.api.cache import PublicJsonCache
 from server.api.convert import cmp_public
@@ -25,7 +24,7 @@ from server.api.deps import (
     SessionDep,
     on_database,
 )
-from server.api.errors import QueryParameterError, field_prefix, fields_renamed
+from server.api.errors import QueryParameterError
 from server.api.schemas.cmps import (
     MAX_SAMPLES,
     CmpCreate,
@@ -36,8 +35,8 @@ from server.api.schemas.cmps import (
     TrajectoryPublic,
 )
 from server.api.schemas.common import MAX_ROW_ID, RowId, RowOffset, problem_responses
-from server.learning.cmp import Cmp
 from server.learning.dmp import Dmp
+from server.services import cmps as cmps_service
 
 router = APIRouter(prefix="/cmps", tags=["cmps"])
 #: Largest page of GET /cmps.
@@ -63,21 +62,21 @@ _LEARN_LINK = {
 def create_cmp(
     body: CmpCreate, session: SessionDep, catalog: CatalogDep, response: Response
 ) -> CmpPublic:
-    """Fit the DMP (eq. 2-6) to the demonstration and store an untrained CMP (no TP yet)."""
+    """Fit one DMP (eq. 2-6) to the demonstration(s) and store an untrained CMP (no TP yet)
+    with its fit report."""
     robot = catalog.describe(body.robot)
-    demo = body.demonstration
-    with field_prefix("demonstration"):
-        dmp = Dmp.fit(demo.times, demo.positions, n_basis=body.n_basis)
-    with fields_renamed({"c": "query"}):
-        cmp = Cmp(dmp=dmp, tp=None, c=body.query, metadata=body.metadata)  # type: ignore[arg-type]
-    ensure_robot(session, name=robot.name, dof=robot.dof, joint_names=robot.joint_names)
-    record = repo.create_cmp(
+    field, demonstrations = body.recordings()
+    record = cmps_service.create_cmp(
         session,
-        robot=robot.name,
+        robot,
         name=body.name,
-        cmp=cmp,
+        query=body.query,
         query_space=body.query_space,
-        provenance=Provenance.ZERO,
+        recordings=[(demo.times, demo.positions) for demo in demonstrations],
+        field=field,
+        n_basis=body.n_basis,
+        smoothing=body.smoothing,
+        metadata=body.metadata,
     )
     session.commit()
     response.headers["Location"] = f"/api/v1/cmps/{record.id}"

@@ -17,6 +17,7 @@ from server.api.schemas.common import RowId, problem_responses
 from server.api.schemas.transfer import CmpExport
 from server.jobs.gains import check_gains_record
 from server.learning.cmp import Cmp
+from server.learning.demonstration import FitReport
 from server.learning.tp import check_within_limits
 
 #: An imported TP may ask up to this multiple of a motor's limit (learning stops at 1.5x).
@@ -45,6 +46,7 @@ def import_cmp(
         check_within_limits(cmp.tp, limit_nm, IMPORT_TP_LIMIT_FACTOR)
     if body.gains is not None:
         check_gains_record(body.gains)
+    fit = None if body.fit is None else FitReport.from_dict(body.fit.model_dump())
     ensure_robot(session, name=robot.name, dof=robot.dof, joint_names=robot.joint_names)
     record = repo.create_cmp(
         session,
@@ -57,6 +59,7 @@ def import_cmp(
         gains=body.gains,
         e_p=body.e_p,
         mean_error_m=body.mean_error_m,
+        fit=fit,
     )
     session.commit()
     response.headers["Location"] = f"/api/v1/cmps/{record.id}"

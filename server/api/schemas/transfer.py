@@ -3,13 +3,16 @@
 Version 1, one JSON object::
 
     {"schema_version": 1, "robot": str, "name": str, "query_space": str,
-     "query": [float, ...], "dmp": {Dmp.to_dict()}, "tp": {TorquePrimitive.to_dict()} | null,
+     "query": [float, ...], "dmp": {Dmp.to_dict()}, "fit": {FitReport.to_dict()} | null,
+     "tp": {TorquePrimitive.to_dict()} | null,
      "gains": {str: float} | null, "e_p": float | null, "mean_error_m": float | null,
      "status": "untrained" | "learned", "provenance": str, "metadata": {...}}
 
 Floats are written as the shortest decimal that reads back to the same float64, so
 export -> import -> export reproduces every number bit for bit. An imported CMP gets a new
 id and version 1 and the provenance ``imported``; everything else is kept as written.
+``fit`` (how the DMP fits its demonstrations) may be left out: files written before it was
+exported, and CMPs without one, import with none.
 """
 
 from __future__ import annotations
@@ -18,7 +21,14 @@ from typing import Literal
 
 from pydantic import BaseModel, Field
 
-from server.api.schemas.cmps import CmpStatusName, DmpModel, ProvenanceName, QuerySpace, TpModel
+from server.api.schemas.cmps import (
+    CmpStatusName,
+    DmpModel,
+    FitModel,
+    ProvenanceName,
+    QuerySpace,
+    TpModel,
+)
 from server.api.schemas.common import STRICT_INPUT, Metadata, Vector
 
 SCHEMA_VERSION: Literal[1] = 1
@@ -33,6 +43,7 @@ class CmpExport(BaseModel):
     query_space: QuerySpace
     query: Vector = Field(min_length=1, max_length=64)
     dmp: DmpModel
+    fit: FitModel | None = None
     tp: TpModel | None
     gains: dict[str, float | str] | None = None
     e_p: float | None = None
