@@ -53,8 +53,9 @@ GROUPS: dict[str, tuple[str, dict[str, Command]]] = {
         {"create": keys.create, "list": keys.list_keys, "revoke": keys.revoke},
     ),
     "cmps": (
-        "CMPs of a service: list, show, export, import, delete.",
+        "CMPs of a service: create, list, show, export, import, delete.",
         {
+            "create": cmps.create,
             "list": cmps.list_cmps,
             "show": cmps.show,
             "export": cmps.export,

@@ -5,7 +5,7 @@ may also be a plain mapping, which the service validates. Errors are the excepti
 ``server.client.errors``, all under ``CmpdbError``::
 
     with CmpdbClient("http://127.0.0.1:8000", api_key=key) as client:
-        cmp = client.create_cmp(body)
+        cmp = client.create_cmp(body)  # or create_cmp_from_files(robot, name, c, ["a.csv"])
         job = client.create_job({"type": "learn", "cmp_id": cmp.id})
         for event in client.iter_events(job.id):  # resumes over dropped connections
             print(event)
@@ -31,6 +31,7 @@ with needs("server", "cmpdb's HTTP client"):
         Unavailable,
     )
     from server.client.events import IterationEvent, JobEvent, StatusEvent
+    from server.client.recordings import RecordingError
     from server.client.sync import CmpdbClient
 
 __all__ = [
@@ -45,6 +46,7 @@ __all__ = [
     "IterationEvent",
     "JobEvent",
     "NotFound",
+    "RecordingError",
     "ServerError",
     "StaleVersion",
     "StatusEvent",

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import asyncio
 import time
-from collections.abc import AsyncIterator, Mapping
+from collections.abc import AsyncIterator, Iterable, Mapping, Sequence
+from pathlib import Path
 from types import TracebackType
 from typing import Any, TypeVar
 
@@ -34,6 +35,7 @@ from server.client import calls
 from server.client.base import DEFAULT_BASE_URL, DEFAULT_WAIT_S, ClientConfig, reply
 from server.client.base import transport_error as _lost
 from server.client.events import FINAL_STATUSES, EventFollower, JobEvent
+from server.client.recordings import cmp_body, read_recordings
 
 T = TypeVar("T")
 
@@ -105,6 +107,37 @@ class AsyncCmpdbClient:
     async def create_cmp(self, body: CmpCreate | Mapping[str, Any]) -> CmpPublic:
         """Fit the DMP to a demonstration; an untrained CMP (no TP yet)."""
         return await self._send(calls.create_cmp(body))
+
+    async def create_cmp_from_files(
+        self,
+        robot: str,
+        name: str,
+        query: Sequence[float],
+        files: Iterable[str | Path],
+        *,
+        query_space: str | None = None,
+        units: str = "m",
+        smoothing: str | float | None = None,
+        n_basis: int | None = None,
+        metadata: Mapping[str, Any] | None = None,
+    ) -> CmpPublic:
+        """``create_cmp`` from recorded demonstrations, one DMP fitted to them all: CSV
+        (header t,x,y,z), NPY, NPZ or JSON files (``server.client.recordings``), positions
+        in ``units`` ("m" or "mm"). Every file is read and checked first: a bad one raises
+        RecordingError (the file, the line, what is wrong) and nothing is sent. An option
+        left None takes the service's default (smoothing "auto", n_basis 30)."""
+        demonstrations = await asyncio.to_thread(read_recordings, files, units=units)
+        body = cmp_body(
+            robot,
+            name,
+            query,
+            demonstrations,
+            query_space=query_space,
+            smoothing=smoothing,
+            n_basis=n_basis,
+            metadata=None if metadata is None else dict(metadata),
+        )
+        return await self.create_cmp(body)
 
     async def list_cmps(
         self,

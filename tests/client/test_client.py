@@ -46,8 +46,13 @@ def test_client_covers_every_operation() -> None:
     for name in OPERATIONS:
         sync, aio = getattr(CmpdbClient, name), getattr(AsyncCmpdbClient, name)
         assert inspect.signature(sync).parameters.keys() == inspect.signature(aio).parameters.keys()
-    assert _public_methods(CmpdbClient) == set(OPERATIONS) | {"wait", "close"}
-    assert _public_methods(AsyncCmpdbClient) == set(OPERATIONS) | {"wait", "aclose"}
+    # Besides: waiting for a job, closing, and POST /cmps from recorded files.
+    helpers = {"wait", "create_cmp_from_files"}
+    assert _public_methods(CmpdbClient) == set(OPERATIONS) | helpers | {"close"}
+    assert _public_methods(AsyncCmpdbClient) == set(OPERATIONS) | helpers | {"aclose"}
+    for name in helpers:
+        sync, aio = getattr(CmpdbClient, name), getattr(AsyncCmpdbClient, name)
+        assert inspect.signature(sync).parameters.keys() == inspect.signature(aio).parameters.keys()
 
 
 def test_cmp_create_list_get_patch_delete(client: CmpdbClient) -> None:
