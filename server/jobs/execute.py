@@ -21,7 +21,7 @@ from db.vocabulary import ExpandOutcome
 from server import logs
 from server.jobs.gains import gains_record
 from server.jobs.gpr_examples import learned_examples, regressing_with
-from server.jobs.learning_options import DEFAULT_MEAN_ERROR_M, DEFAULT_PRESET, JobLearningOptions
+from server.jobs.learning_options import DEFAULT_MEAN_ERROR_M, JobLearningOptions
 from server.jobs.progress import JobCancelledError, Progress
 from server.jobs.rounds import (
     EngineByPayload,
@@ -37,7 +37,7 @@ from server.learning.expansion import rounds
 from server.learning.gpr.model import GprModel
 from server.learning.gpr.space import QuerySpace, payload_kg, space_for
 from server.learning.learner import IterationLog, LearningConfig, learn
-from server.learning.params import LearningParams, learning_params
+from server.learning.params import LearningParams
 from server.learning.robots import Robot, load_robot
 from server.learning.sim.engine import PerStepEngine
 from server.learning.sim.factory import make_engine
@@ -95,16 +95,7 @@ def run_job(
 
 def job_learning_params(robot: Robot, options: JobLearningOptions) -> LearningParams:
     """The job's learning settings: its preset (default ``default``) and any value it sets."""
-    return learning_params(
-        robot,
-        preset=options.preset or DEFAULT_PRESET,
-        engine=options.engine,
-        alpha_t=options.alpha_t,
-        beta_t=options.beta_t,
-        lam=options.lam,
-        p0=options.p0,
-        learn_in_contact=options.learn_in_contact,
-    )
+    return options.learning_params(robot)
 
 
 def _engine(robot: Robot, learning: LearningParams, payload_kg: float = 0.0) -> PerStepEngine:

@@ -13,7 +13,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from server.learning.learner import LearningConfig
-from server.learning.params import LearningParams
+from server.learning.params import LearningParams, learning_params
+from server.learning.robots import Robot
 
 #: A job's e_c when it sets none: 1 mm mean error per step (eq. 14: e_c = L x 1 mm).
 DEFAULT_MEAN_ERROR_M = 1e-3
@@ -70,6 +71,20 @@ class JobLearningOptions:
     def from_params(cls, params: Mapping[str, Any]) -> JobLearningOptions:
         """The options among a job's ``params`` (its other keys are not options)."""
         return cls(**{name: read(params.get(key)) for key, (name, read) in _READ.items()})
+
+    def learning_params(self, robot: Robot) -> LearningParams:
+        """The job's learning settings: its preset (default ``default``) and any value it
+        sets; InvalidInputError (the core's rules) names the bad one."""
+        return learning_params(
+            robot,
+            preset=self.preset or DEFAULT_PRESET,
+            engine=self.engine,
+            alpha_t=self.alpha_t,
+            beta_t=self.beta_t,
+            lam=self.lam,
+            p0=self.p0,
+            learn_in_contact=self.learn_in_contact,
+        )
 
     def learning_config(
         self, n_steps: int, learning: LearningParams, done: int = 0

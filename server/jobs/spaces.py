@@ -61,20 +61,27 @@ def check_expand_query(space: QuerySpace, c: FloatArray, field: str = "query") -
             )
 
 
+def movement_duration_s(space: QuerySpace, c: FloatArray) -> float:
+    """tau [s] of the movement of query ``c`` (one ``check_expand_query`` accepted)."""
+    return REACH_DURATION_S if space.name == "goal_offset" else float(c[2])
+
+
 def movement_for(robot: Robot, space: QuerySpace, c: FloatArray) -> tuple[Dmp, float]:
     """(DMP, payload [kg]) of query ``c``: a minimum-jerk reach from home by the offset."""
     check_expand_query(space, c, "queries")
     offset = np.zeros(3)
+    duration_s = movement_duration_s(space, c)
     if space.name == "goal_offset":
         offset[: c.size] = c
-        return reach_dmp(robot, offset, REACH_DURATION_S), 0.0
+        return reach_dmp(robot, offset, duration_s), 0.0
     offset[:2] = c[:2]
-    return reach_dmp(robot, offset, float(c[2])), float(c[3])
+    return reach_dmp(robot, offset, duration_s), float(c[3])
 
 
 __all__ = [
     "EXPANDABLE",
     "check_expand_query",
     "default_expand_space",
+    "movement_duration_s",
     "movement_for",
 ]

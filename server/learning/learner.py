@@ -14,7 +14,7 @@ import numpy as np
 
 from server.learning.error_metric import e_c_m
 from server.learning.errors import InvalidInputError
-from server.learning.rls import DEFAULT_LAMBDA, RecursiveRegression
+from server.learning.rls import DEFAULT_LAMBDA, RecursiveRegression, check_p0
 from server.learning.sim.engine import PerStepEngine
 from server.learning.sim.plan import ExecutionPlan
 from server.learning.sim.record import ExecutionRecord
@@ -28,6 +28,10 @@ TP_LIMIT_FACTOR = 10.0
 #: as a TP learned once (``_as_learned_once``); a worse one, an extrapolation far from the
 #: examples, is learned from P_0, whose larger gains get there sooner.
 WARM_START_BELOW = 10.0
+#: The largest e_c / L a run may stop at [m]: a mean tracking error of 10 cm per step is no
+#: tracking at all (the arms reach 0.4 m and 1.3 m), so a larger threshold is a mistake in
+#: e_c (a total given for a mean, or millimetres for metres), not a goal.
+MAX_MEAN_ERROR_M = 0.1
 
 
 @dataclass(frozen=True)
@@ -56,8 +60,14 @@ class LearningConfig:
     check_below: float = 1.5
 
     def __post_init__(self) -> None:
-        positive("mean_error_m", self.mean_error_m)
-        positive("p0", self.p0)
+        mean_m = positive("mean_error_m", self.mean_error_m)
+        if mean_m > MAX_MEAN_ERROR_M:
+            raise InvalidInputError(
+                "mean_error_m",
+                f"a mean error per step above {MAX_MEAN_ERROR_M:g} m is no tracking; got "
+                f"{mean_m:g} m",
+            )
+        check_p0("p0", self.p0)
         if self.check_below < 1.0:
             raise InvalidInputError("check_below", "must be >= 1 (a check must be able to pass)")
         if not 0.0 < self.lam <= 1.0:

@@ -14,7 +14,7 @@ from typing import Any
 
 from server.learning.errors import InvalidInputError
 from server.learning.learning_signal import LearningGains
-from server.learning.rls import DEFAULT_LAMBDA, LAMBDA
+from server.learning.rls import DEFAULT_LAMBDA, LAMBDA, check_p0
 from server.learning.robots import Robot
 from server.learning.validation import finite
 
@@ -56,9 +56,7 @@ class LearningParams:
         lam = finite("lambda", self.lam)
         if not 0.0 < lam <= 1.0:
             raise InvalidInputError("lambda", f"forgetting factor must lie in (0, 1], got {lam}")
-        p0 = finite("p0", self.p0)
-        if p0 <= 0.0:
-            raise InvalidInputError("p0", f"must be > 0, got {p0}")
+        check_p0("p0", self.p0)
 
     @property
     def gains(self) -> LearningGains:

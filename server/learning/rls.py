@@ -37,6 +37,37 @@ LAMBDA = 0.995
 #: executions) and learns every warm-started reach. The ``paper`` preset keeps 0.995.
 DEFAULT_LAMBDA = 0.999
 
+#: P_0 of eq. 11 for which the covariance path stays finite and positive, at every lambda in
+#: (0, 1] and every movement length a job runs (60 s, L = 60,000 steps): the smallest and
+#: largest normal float64 reciprocals, [2^-1022, 2^1022] = [2.2e-308, 4.5e307]. Why: in
+#: Q = 1/P, eq. 11 is Q_k = A_k Q_0 + C_k with 0 <= A_k = lambda^m <= 1 (m: the basis's
+#: active steps so far) and PSI_FLOOR <= C_k <= L once the basis is active (C_k = 0 before).
+#: With Q_0 in [2^-1022, 2^1022] every Q_k lies in [2^-1022, 2^1022 + L], which rounds back
+#: to at most 2^1022 (its spacing there is 2^970, far above L), so P = 1/Q is a positive,
+#: normal float, and so is 1/P, the next execution's Q_0. Outside: a P_0 below 1/max_float
+#: (5.6e-309) makes Q_0 = inf; once lambda^m underflows to 0 (lambda = 0.5: 1,075 active
+#: steps, about 1 s; never within 60 s at lambda >= 0.988) A_k Q_0 = 0 x inf is NaN, and at
+#: larger lambda P = 0, which the next execution turns into Q_0 = inf again. A P_0 near
+#: max_float (from 1.7976931348623153e308 on) has a subnormal 1/P_0 whose reciprocal rounds
+#: to inf: before the basis's first active step P = inf and its gain 0 x inf is NaN.
+#: (Measured by bisection over the floats: finite from 5.56268464626801e-309 up to
+#: 1.7976931348623151e308, tests/learning/test_p0_range.py.)
+P0_RANGE = (float(np.finfo(np.float64).tiny), 1.0 / float(np.finfo(np.float64).tiny))
+
+
+def check_p0(field: str, value: float) -> float:
+    """P_0 of eq. 11 as a float, refused (InvalidInputError naming ``field``) outside
+    ``P0_RANGE``, where the covariance path of eq. 11 overflows to inf or NaN."""
+    lo, hi = P0_RANGE
+    number = float(value)
+    if not lo <= number <= hi:  # also refuses NaN
+        raise InvalidInputError(
+            field,
+            f"the initial covariance P_0 must lie in [{lo:.3g}, {hi:.3g}] (beyond, 1/P "
+            f"overflows and eq. 11 turns to inf or NaN), got {value!r}",
+        )
+    return number
+
 
 @dataclass(frozen=True)
 class IterationSchedule:
@@ -72,8 +103,11 @@ class RecursiveRegression:
     def __init__(self, w0: ArrayLike, *, P0: ArrayLike | float = 1.0, lam: float = LAMBDA) -> None:
         self.w = np.array(finite_array("w0", w0, (None, None)), dtype=np.float64)
         P = np.broadcast_to(np.asarray(P0, dtype=np.float64), self.w.shape).copy()
-        if not np.all(np.isfinite(P)) or np.any(P <= 0.0):
-            raise InvalidInputError("P0", "must be finite and > 0")
+        lo, hi = P0_RANGE
+        p0 = P.ravel()
+        inside = (p0 >= lo) & (p0 <= hi)  # NaN is outside
+        if not np.all(inside):
+            check_p0("P0", float(p0[int(np.argmin(inside))]))
         if not 0.0 < lam <= 1.0:
             raise InvalidInputError("lam", f"forgetting factor must lie in (0, 1], got {lam}")
         self.P = P

@@ -2,9 +2,11 @@
 
 A job is refused now, with a 422 naming the field or a 409, rather than failing minutes
 later in a worker: an expand query no movement can be made of, a CMP movement too long to
-run or starting away from the robot's home, a TP to start from or CMPs to generalize from
-that are not stored. What is admitted is written as a queued job (not committed: the caller
-commits, then hands the job to a runner).
+run or starting away from the robot's home, learning options the core refuses (its own
+rules: ``LearningParams`` and, per movement, ``LearningConfig``, built here as the worker
+builds them), a TP to start from or CMPs to generalize from that are not stored. What is
+admitted is written as a queued job (not committed: the caller commits, then hands the job
+to a runner).
 """
 
 from __future__ import annotations
@@ -19,12 +21,19 @@ from db.models import CmpRecord, JobRecord
 from db.repository import jobs as repo
 from db.repository.cmp_queries import get_cmp
 from server.jobs.gpr_examples import learned_examples
-from server.jobs.spaces import DURATION_RANGE_S, check_expand_query, default_expand_space
+from server.jobs.learning_options import JobLearningOptions
+from server.jobs.spaces import (
+    DURATION_RANGE_S,
+    check_expand_query,
+    default_expand_space,
+    movement_duration_s,
+)
 from server.learning.dmp import Dmp
 from server.learning.errors import InvalidInputError
 from server.learning.gpr.space import space_for
+from server.learning.learner import MAX_MEAN_ERROR_M
 from server.learning.robots import Robot
-from server.learning.sim.plan import MAX_START_GAP_M, start_gap_m
+from server.learning.sim.plan import MAX_START_GAP_M, plan_steps, start_gap_m
 
 #: The longest movement a learn or evaluate job runs [s], as for expand queries.
 MAX_JOB_MOVEMENT_S = DURATION_RANGE_S[1]
@@ -32,6 +41,8 @@ MAX_JOB_MOVEMENT_S = DURATION_RANGE_S[1]
 InitName = Literal["zero", "generalized", "current"]
 #: The robot of a name: ``load_robot`` of ``server.learning.robots`` or the API's registry.
 RobotLoader = Callable[[str], Robot]
+#: The core's names of the learning options that differ from the job's (POST /jobs).
+_OPTION_FIELDS = {"learning.alpha_t": "alpha_t", "learning.beta_t": "beta_t"}
 
 
 class JobConflictError(Exception):
@@ -50,15 +61,19 @@ def create_expand_job(
     """A queued expand job of ``robot`` (its registered name goes into the params) if every
     query is a movement an expand job can make; InvalidInputError("robot"/"queries.i")
     else. ``params``: the request as the job stores it."""
-    name = load_robot(robot).name
+    loaded = load_robot(robot)
     dims = {len(q) for q in queries}
     if len(dims) != 1:
         raise InvalidInputError("queries", "all queries need the same dimension")
     space = default_expand_space(dims.pop())  # validates the dimension
+    durations: dict[float, str] = {}  # each movement duration, and its first query
     for i, query in enumerate(queries):  # refused now, not when the job runs
         field = f"queries.{i}"
-        check_expand_query(space, space.validate_query(query, field), field)
-    return repo.create_job(session, type="expand", params={**params, "robot": name})
+        c = space.validate_query(query, field)
+        check_expand_query(space, c, field)
+        durations.setdefault(movement_duration_s(space, c), f"query {i}'s movement")
+    check_learning_options(loaded, params, {where: tau for tau, where in durations.items()})
+    return repo.create_job(session, type="expand", params={**params, "robot": loaded.name})
 
 
 def create_cmp_job(
@@ -83,9 +98,38 @@ def create_cmp_job(
             f"most {MAX_JOB_MOVEMENT_S:g} s",
         )
     if kind == "learn":
-        _check_start(load_robot(cmp.robot), cmp.id, dmp)
+        robot = load_robot(cmp.robot)
+        _check_start(robot, cmp.id, dmp)
+        check_learning_options(robot, params, {f"cmp {cmp.id}'s movement": dmp.tau_s})
         _check_init(database, cmp, init)
     return repo.create_job(session, type=kind, params={**params, "robot": cmp.robot})
+
+
+def check_learning_options(
+    robot: Robot, params: Mapping[str, Any], movements_s: Mapping[str, float]
+) -> None:
+    """Refuse the learning options of ``params`` that the core would refuse in the worker:
+    InvalidInputError naming the job's field (``e_c``, ``p0``, ``lambda``, ``alpha_t``...).
+    ``movements_s``: each movement the job learns (a name for the message) -> tau [s]; e_c
+    is checked as the mean e_c / L of eq. 14 over each one's L steps."""
+    options = JobLearningOptions.from_params(params)
+    try:
+        learning = options.learning_params(robot)
+        for where, tau_s in movements_s.items():
+            n_steps = plan_steps(tau_s, robot.timestep_s)
+            try:
+                options.learning_config(n_steps, learning)
+            except InvalidInputError as exc:
+                if exc.field != "mean_error_m" or options.e_c is None:
+                    raise
+                raise InvalidInputError(
+                    "e_c",
+                    f"e_c / L must lie in (0, {MAX_MEAN_ERROR_M:g}] m, the mean error per step "
+                    f"of eq. 14: {options.e_c:g} m over {where}'s L = {n_steps} steps is "
+                    f"{options.e_c / n_steps:.3g} m per step",
+                ) from None
+    except InvalidInputError as exc:
+        raise InvalidInputError(_OPTION_FIELDS.get(exc.field, exc.field), exc.message) from None
 
 
 def _check_start(robot: Robot, cmp_id: int, dmp: Dmp) -> None:

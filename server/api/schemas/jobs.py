@@ -51,7 +51,8 @@ EC = Annotated[
     Field(
         gt=0,
         description="e_c of eq. 14: threshold on e_p, the summed error [m]. "
-        "Default: 1 mm mean error per step.",
+        "Default: 1 mm mean error per step. At most 0.1 m per step (e_c / L, L the "
+        "movement's steps): a larger one is refused, as the learner would refuse it.",
     ),
 ]
 MaxIterations = Annotated[int | None, Field(ge=1, le=100), INTEGRAL]

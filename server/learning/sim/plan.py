@@ -17,6 +17,12 @@ from server.learning.tp import ALPHA_S, TorquePrimitive
 from server.learning.validation import FloatArray, positive
 
 
+def plan_steps(tau_s: float, dt_s: float) -> int:
+    """L of eq. 14: the control steps of an execution of a movement of ``tau_s`` [s] at the
+    simulator's step ``dt_s`` [s] (what ``ExecutionPlan`` samples)."""
+    return max(2, math.ceil(tau_s / dt_s - 1e-9))
+
+
 @dataclass(frozen=True, eq=False)
 class ExecutionPlan:
     """The DMP sampled at the simulator's step ``dt_s`` over its duration tau.
@@ -41,7 +47,7 @@ class ExecutionPlan:
             raise InvalidInputError(
                 "dmp.w", f"a Cartesian position DMP has 3 DOF, not {self.dmp.n_dof}"
             )
-        n_steps = max(2, math.ceil(self.dmp.tau_s / dt - 1e-9))
+        n_steps = plan_steps(self.dmp.tau_s, dt)
         traj = self.dmp.rollout(dt, duration_s=n_steps * dt)
         object.__setattr__(self, "times_s", traj.times_s[:n_steps])
         object.__setattr__(self, "p_d_m", traj.p_d[:n_steps])
