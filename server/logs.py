@@ -65,8 +65,26 @@ class StderrHandler(logging.StreamHandler):
         pass
 
 
+def route_mujoco_warnings() -> None:
+    """MuJoCo's warnings (an unstable simulation, a full contact buffer...) as WARNING records
+    of the ``mujoco`` logger, instead of its default: a line on stdout and one appended to
+    ``MUJOCO_LOG.TXT`` in the working directory, which a service must not write into.
+
+    MuJoCo's errors need nothing: the Python bindings raise them as exceptions. The callback
+    is global to the process (C threads of mujoco.batch included) and set once per process.
+    """
+    import mujoco  # here: `cmpdb --help` and the client never load MuJoCo
+
+    mujoco.set_mju_user_warning(_mujoco_warning)
+
+
+def _mujoco_warning(message: str) -> None:
+    logging.getLogger("mujoco").warning("%s", message)
+
+
 def configure_logging(level: str = "INFO", *, json: bool = False) -> None:
-    """Route every logger (ours, uvicorn's, procrastinate's) to stderr at ``level``."""
+    """Route every logger (ours, uvicorn's, procrastinate's) to stderr at ``level``, and
+    MuJoCo's warnings to the ``mujoco`` logger (``route_mujoco_warnings``)."""
     name = level.upper()
     if name not in LEVELS:
         raise ValueError(f"log level must be one of {', '.join(LEVELS)}, got {level!r}")
@@ -93,3 +111,4 @@ def configure_logging(level: str = "INFO", *, json: bool = False) -> None:
             },
         }
     )
+    route_mujoco_warnings()

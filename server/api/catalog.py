@@ -27,9 +27,12 @@ class RobotCatalog:
     @property
     def registry(self) -> RobotRegistry:
         if self._registry is None:
-            # Imported on first use: MuJoCo loads only when a robot is needed.
+            # Imported on first use: MuJoCo loads only when a robot is needed, and from then
+            # on its warnings go to the service's log (not to MUJOCO_LOG.TXT in the cwd).
             from server.learning import robots
+            from server.logs import route_mujoco_warnings
 
+            route_mujoco_warnings()
             self._registry = robots
         return self._registry
 
