@@ -18,6 +18,7 @@ RESULTS = Path(__file__).parent / "results" / "latest.json"
 SUITES: list[str] = [
     "simulation",
     "learning_matrix",
+    "workspace",
     "gpr",
     "api",
     "gpr_http",

@@ -2,8 +2,10 @@
 users bring (server/experiments/matrix.py), and in how many executions?
 
 Every movement is learned from a zero TP with the robot's defaults (exact engine, e_c = 1 mm
-mean error, at most 15 executions, the check of the converged TP included). A movement counts
-only where it is reachable (joint-limited IK along its path, experiments/reachability.py).
+mean error, at most 15 executions, the check of the converged TP included), every execution
+from rest at the IK posture of the movement's start. A movement counts only where it is
+reachable: its path tracked from that posture inside the joint margins, away from singular
+postures (``server.learning.path_check.check_path``).
 
 Keys: ``learning_matrix_converged`` (fraction of reachable movements that met e_c within 15
 executions), ``learning_matrix_diverged`` (fraction that stopped as diverged),
@@ -21,9 +23,8 @@ from typing import Any
 import numpy as np
 
 from server.experiments.matrix import run_matrix
-from server.experiments.reachability import reachable
+from server.learning.path_check import check_path
 from server.learning.robots import load_robot
-from server.learning.sim.plan import ExecutionPlan
 
 ROBOTS = ("coman_arm", "iiwa14")
 
@@ -49,8 +50,9 @@ def run() -> dict[str, Any]:
         started = time.perf_counter()
         rows = []
         for row in run_matrix(robot):
-            plan = ExecutionPlan(row.movement.dmp(robot), robot.timestep_s)
-            rows.append({"robot": name, "reachable": reachable(robot, plan.p_d_m), **row.to_dict()})
+            plan = row.movement.plan(robot)
+            reachable = check_path(robot, plan.p_d_m, plan.start_qpos(robot)).reachable
+            rows.append({"robot": name, "reachable": reachable, **row.to_dict()})
         figures[f"learning_matrix_s_{name}"] = time.perf_counter() - started
         for key, value in _summary(rows).items():
             figures[f"learning_matrix_{key}_{name}"] = value

@@ -95,6 +95,11 @@ class CmpRecord(Base):
     source_job_id: Mapped[int | None] = mapped_column(
         ForeignKey("jobs.id", ondelete="SET NULL"), index=True
     )
+    #: The posture every execution of the CMP starts from, at rest: the IK posture of the
+    #: DMP's start y0 (``server.learning.workspace.start_posture``), Shape (nq,) [rad]. None
+    #: on rows from before migration 0009 (and a generalized estimate whose start the arm
+    #: cannot reach): computed from y0 when a job runs.
+    start_qpos: Mapped[list[float] | None] = mapped_column(NULLABLE_JSON)
     #: Free user metadata (JSON object). The attribute avoids SQLAlchemy's ``metadata``.
     meta: Mapped[dict[str, Any]] = mapped_column("metadata", default=dict)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)

@@ -250,3 +250,44 @@ def keyed_database(url: str, roles) -> dict:
             }
     finally:
         database.close()
+
+
+def hand_written_loop(robot, plan, gains_eq13, w0: np.ndarray, *, lam, p0, q_rest=None):
+    """Eq. 7 and eq. 10-13 written out here, independently of the engine: plain MjData,
+    mj_jacSite, the per-sample RecursiveRegression.update, from rest at the plan's start
+    posture (home when it has none); the posture spring of eq. 7 pulls toward ``q_rest``
+    (default: that start posture). Returns (positions, weights, postures)."""
+    import mujoco
+
+    from server.learning.rls import RecursiveRegression
+    from server.learning.sim.factory import make_engine
+
+    engine = make_engine(robot)
+    model, law = engine.plant.model, engine.plant.law
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    q0 = robot.home_qpos if plan.q0_rad is None else plan.q0_rad
+    data.qpos[:] = q0
+    mujoco.mj_forward(model, data)
+    q_rest = q0 if q_rest is None else q_rest
+    site = engine.plant.ee_site_id
+    regression = RecursiveRegression(w0, P0=p0, lam=lam)
+    jac = np.zeros((3, model.nv))
+    positions = np.empty((plan.n_steps, 3))
+    postures = np.empty((plan.n_steps, model.nq))
+    for k in range(plan.n_steps):
+        mujoco.mj_kinematics(model, data)  # mj_step left the kinematics of step k - 1
+        mujoco.mj_comPos(model, data)
+        mujoco.mj_jacSite(model, data, jac, None, site)
+        p = data.site_xpos[site].copy()
+        e = plan.p_d_m[k] - p
+        e_dot = plan.p_dot_d_m_s[k] - jac @ data.qvel
+        tau_f = plan.psi_normalized[k] @ regression.w.T  # eq. 8 with w(k)
+        q, q_dot = data.qpos[None], data.qvel[None]
+        tau = law.torque(jac[None], e[None], e_dot[None], q, q_dot, tau_f[None], q_rest_rad=q_rest)
+        eps = jac.T @ (gains_eq13.alpha_t * e + gains_eq13.beta_t * e_dot)  # eq. 13
+        positions[k], postures[k] = p, data.qpos
+        data.ctrl[:] = tau
+        mujoco.mj_step(model, data)
+        regression.update(plan.psi[k], eps)  # eq. 10-11 after step k: w(k+1)
+    return positions, regression.w, postures

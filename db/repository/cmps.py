@@ -11,6 +11,7 @@ import re
 from collections.abc import Mapping
 from typing import Any
 
+from numpy.typing import ArrayLike
 from sqlalchemy.orm import Session
 from sqlalchemy.orm.exc import StaleDataError
 
@@ -29,7 +30,7 @@ from server.learning.gpr.space import (
     space_for,
 )
 from server.learning.tp import TorquePrimitive
-from server.learning.validation import finite
+from server.learning.validation import finite, finite_array
 
 #: A CMP's DMP moves the end effector in Cartesian space: x, y, z [m].
 CARTESIAN_DIM = 3
@@ -56,11 +57,14 @@ def create_cmp(
     e_p: float | None = None,
     mean_error_m: float | None = None,
     source_job_id: int | None = None,
+    start_qpos: ArrayLike | None = None,
 ) -> CmpRecord:
     """Insert a CMP of ``robot`` (whose row must exist) and return it with its id.
 
-    Raises InvalidInputError when the query's dimension differs from that of the robot's
-    CMPs in the same ``query_space``, or the DMP/TP do not fit the robot.
+    ``start_qpos`` Shape (dof,) [rad]: the posture its executions start from (None: computed
+    from the DMP's y0 when a job runs). Raises InvalidInputError when the query's dimension
+    differs from that of the robot's CMPs in the same ``query_space``, or the DMP/TP/start
+    posture do not fit the robot.
     """
     robot_record = get_robot(session, name=robot, for_update=True)  # serializes the check
     _check_name(name)
@@ -70,6 +74,9 @@ def create_cmp(
         raise InvalidInputError("dmp.w", f"needs {CARTESIAN_DIM} rows (x, y, z)")
     if cmp.tp is not None and cmp.tp.n_joints != robot_record.dof:
         raise InvalidInputError("tp.w", f"needs {robot_record.dof} rows, one per joint")
+    posture = None
+    if start_qpos is not None:
+        posture = finite_array("start_qpos", start_qpos, (robot_record.dof,)).tolist()
     if status == CmpStatus.LEARNED and cmp.tp is None:
         raise InvalidInputError("tp", "a learned CMP needs a torque primitive")
     check_known_dimension(query_space, int(cmp.c.size))
@@ -96,6 +103,7 @@ def create_cmp(
         provenance=Provenance(provenance).value,
         source_job_id=source_job_id,
         meta=_json_object("metadata", cmp.metadata),
+        start_qpos=posture,
     )
     session.add(record)
     session.flush()

@@ -24,6 +24,7 @@ def cmp_public(record: CmpRecord) -> CmpPublic:
         e_p=record.e_p,
         mean_error_m=record.mean_error_m,
         source_job_id=record.source_job_id,
+        start_qpos=record.start_qpos,
         metadata=record.meta,
         created_at=record.created_at,
         updated_at=record.updated_at,
@@ -45,4 +46,5 @@ def cmp_export(record: CmpRecord) -> CmpExport:
         status=record.status,  # type: ignore[arg-type]
         provenance=record.provenance,  # type: ignore[arg-type]
         metadata=record.meta,
+        start_qpos=record.start_qpos,
     )

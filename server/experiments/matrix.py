@@ -1,9 +1,11 @@
 """The learning matrix: a spread of the movements users bring, not one protocol.
 
 Durations 0.3-5 s, amplitudes 2-25 cm, 3-D directions (z included), curved paths through a
-via point, demonstrations sampled at 100 Hz to 1 kHz or non-uniformly, payloads 0-1.5 kg.
-Every movement starts at the robot's home end-effector position. ``run_matrix`` learns them
-all (side by side where they share a payload) and returns one row per movement.
+via point, demonstrations sampled at 100 Hz to 1 kHz or non-uniformly, payloads 0-1.5 kg,
+starts 3-8 cm away from the robot's home end-effector position in three directions (the
+others start there). Every execution starts at rest at the IK posture of the DMP's start
+(``server.learning.workspace.start_posture``: home for a start at home). ``run_matrix``
+learns them all (side by side where they share a payload) and returns one row per movement.
 """
 
 from __future__ import annotations
@@ -21,13 +23,15 @@ from server.learning.robots import Robot
 from server.learning.sim.factory import make_engine
 from server.learning.sim.plan import ExecutionPlan
 from server.learning.validation import FloatArray
+from server.learning.workspace import start_posture
 
 
 @dataclass(frozen=True)
 class Movement:
-    """A demonstration to learn: ``offset_m`` Shape (3,) from home, ``via_m`` an optional
-    Shape (3,) point (from home) passed at mid-time, sampled at ``rate_hz`` (``jitter`` > 0:
-    non-uniform sample times, each moved by up to ``jitter`` of a period)."""
+    """A demonstration to learn: from ``start_m`` Shape (3,) away from home by ``offset_m``
+    Shape (3,), ``via_m`` an optional Shape (3,) point (from the start) passed at mid-time,
+    sampled at ``rate_hz`` (``jitter`` > 0: non-uniform sample times, each moved by up to
+    ``jitter`` of a period)."""
 
     name: str
     offset_m: tuple[float, float, float]
@@ -36,6 +40,7 @@ class Movement:
     rate_hz: float = 1000.0
     jitter: float = 0.0
     payload_kg: float = 0.0
+    start_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def demonstration(self, home_m: FloatArray, seed: int = 0) -> tuple[FloatArray, FloatArray]:
         """(times [s] Shape (n,), positions [m] Shape (n, 3)) of the demonstration."""
@@ -45,22 +50,30 @@ class Movement:
             rng = np.random.default_rng(seed)
             inner = times[1:-1] + rng.uniform(-self.jitter, self.jitter, n - 1) / self.rate_hz
             times = np.concatenate([[0.0], np.sort(inner), [self.duration_s]])
-        goal = home_m + np.asarray(self.offset_m)
+        start = home_m + np.asarray(self.start_m)
+        goal = start + np.asarray(self.offset_m)
         if self.via_m is None:
-            return times, min_jerk(times, self.duration_s, home_m, goal)
+            return times, min_jerk(times, self.duration_s, start, goal)
         # A min-jerk line plus a bump sin^2(pi u) that reaches the via point at mid-time:
         # the path bends through it without stopping, and starts and ends at rest.
-        via = home_m + np.asarray(self.via_m)
+        via = start + np.asarray(self.via_m)
         u = np.clip(times / self.duration_s, 0.0, 1.0)[:, None]
-        straight = min_jerk(times, self.duration_s, home_m, goal)
-        return times, straight + np.sin(np.pi * u) ** 2 * (via - 0.5 * (home_m + goal))
+        straight = min_jerk(times, self.duration_s, start, goal)
+        return times, straight + np.sin(np.pi * u) ** 2 * (via - 0.5 * (start + goal))
 
     def dmp(self, robot: Robot) -> Dmp:
         return Dmp.fit(*self.demonstration(robot.home_ee_position_m()))
 
+    def plan(self, robot: Robot) -> ExecutionPlan:
+        """The movement at the robot's step, from rest at the IK posture of its start."""
+        dmp = self.dmp(robot)
+        q0 = start_posture(robot, dmp.y0).require(f"{self.name}: y0")
+        return ExecutionPlan(dmp, robot.timestep_s, q0_rad=q0)
+
 
 def movements() -> tuple[Movement, ...]:
-    """The matrix. Amplitudes stay inside both arms' workspaces from their home postures."""
+    """The matrix. Every path stays inside both arms' workspaces (``workspace.check_path``
+    from its start posture; tests/learning/test_matrix.py)."""
     return (
         Movement("reach 1 s x +14 cm", (0.14, 0.0, 0.0)),
         Movement("reach 1 s y -14 cm", (0.0, -0.14, 0.0)),
@@ -82,6 +95,16 @@ def movements() -> tuple[Movement, ...]:
         Movement("payload 0.5 kg 1 s", (0.14, 0.0, 0.0), payload_kg=0.5),
         Movement("payload 1 kg 2 s", (0.0, 0.14, 0.0), duration_s=2.0, payload_kg=1.0),
         Movement("payload 1.5 kg 1 s", (0.1, -0.1, 0.0), payload_kg=1.5),
+        Movement("start +x 3 cm, 1 s reach", (0.0, 0.1, 0.0), start_m=(0.03, 0.0, 0.0)),
+        Movement(
+            "start -y 5 cm, 1.5 s reach",
+            (0.1, 0.0, 0.05),
+            duration_s=1.5,
+            start_m=(0.0, -0.05, 0.0),
+        ),
+        Movement(
+            "start +z 8 cm, 2 s reach", (0.07, -0.07, 0.0), duration_s=2.0, start_m=(0.0, 0.0, 0.08)
+        ),
     )
 
 
@@ -117,7 +140,7 @@ def run_matrix(
     rows: dict[int, MatrixRow] = {}
     for payload in sorted({m.payload_kg for m in chosen}):
         members = [i for i, m in enumerate(chosen) if m.payload_kg == payload]
-        plans = [ExecutionPlan(chosen[i].dmp(robot), robot.timestep_s) for i in members]
+        plans = [chosen[i].plan(robot) for i in members]
         with make_engine(robot, engine, payload_kg=payload, nthread=nthread) as sim:
             results = learn(sim, plans, config=config, iter_callback=iter_callback)
         for i, result in zip(members, results, strict=True):

@@ -42,6 +42,8 @@ from server.learning.robots import Robot, load_robot
 from server.learning.sim.engine import PerStepEngine
 from server.learning.sim.factory import make_engine
 from server.learning.sim.plan import ExecutionPlan
+from server.learning.validation import FloatArray
+from server.learning.workspace import start_posture
 
 log = logging.getLogger(__name__)
 
@@ -117,6 +119,14 @@ def _engine(robot: Robot, learning: LearningParams, payload_kg: float = 0.0) -> 
     )
 
 
+def _start(robot: Robot, cmp: Cmp, stored: list[float] | None) -> FloatArray:
+    """Where the CMP's executions start: its stored start posture, or (a CMP stored before
+    start postures) the IK posture of its DMP's start."""
+    if stored is not None:
+        return np.asarray(stored, dtype=np.float64)
+    return start_posture(robot, cmp.dmp.y0).require("cmp.dmp.y0")
+
+
 def _recorder(
     progress: Progress, query_index: int, plan: ExecutionPlan
 ) -> Callable[[int, int, IterationLog], None]:
@@ -134,10 +144,14 @@ def _learn_job(
         record: CmpRecord = get_cmp(session, cmp_id=cmp_id)
         cmp = cmp_value(record)
         robot_name, space_name = record.robot, record.query_space
+        start_qpos = record.start_qpos
     robot = load_robot(robot_name)
     options = JobLearningOptions.from_params(params)
     learning = job_learning_params(robot, options)
-    plan = ExecutionPlan(cmp.dmp, robot.timestep_s, n_basis=cmp.tp.n_basis if cmp.tp else 30)
+    n_basis = cmp.tp.n_basis if cmp.tp else 30
+    plan = ExecutionPlan(
+        cmp.dmp, robot.timestep_s, n_basis=n_basis, q0_rad=_start(robot, cmp, start_qpos)
+    )
     init = params.get("init", "zero")
     persisted = persisted_queries(db, job_id).get(0) if params.get("resume") else None
     tp0 = None if persisted is None else persisted.tp
@@ -209,12 +223,14 @@ def _evaluate_job(
         record: CmpRecord = get_cmp(session, cmp_id=cmp_id)
         cmp = cmp_value(record)
         space = space_for(record.query_space, record.query_dim)
+        start_qpos = record.start_qpos
     robot = load_robot(record.robot)
     learning = job_learning_params(robot, JobLearningOptions.from_params(params))  # its engine
     payload = params.get("payload_kg")  # the request's (the schema bounds it), else the CMP's
     payload = payload_kg(space, cmp.c, cmp.metadata) if payload is None else float(payload)
     n_basis = cmp.tp.n_basis if cmp.tp is not None else 30
-    plan = ExecutionPlan(cmp.dmp, robot.timestep_s, n_basis=n_basis)
+    q0 = _start(robot, cmp, start_qpos)
+    plan = ExecutionPlan(cmp.dmp, robot.timestep_s, n_basis=n_basis, q0_rad=q0)
     tp = plan.retime(cmp.tp) if cmp.tp is not None else plan.zero_tp(robot.dof)
     config = LearningConfig(mean_error_m=DEFAULT_MEAN_ERROR_M, max_iterations=1)
     with _engine(robot, learning, payload) as engine:
@@ -250,10 +266,10 @@ def _expand_job(
     resumed = persisted_queries(db, job_id, first_query=done) if params.get("resume") else {}
 
     def query(index: int) -> RoundQuery:
-        dmp, payload = movement_for(robot, space, queries[index])
-        plan = ExecutionPlan(dmp, robot.timestep_s)
+        movement = movement_for(robot, space, queries[index])
+        plan = ExecutionPlan(movement.dmp, robot.timestep_s, q0_rad=movement.q0_rad)
         config = options.learning_config(plan.n_steps, learning)
-        return RoundQuery(index, queries[index], plan, payload, config)
+        return RoundQuery(index, queries[index], plan, movement.payload_kg, config)
 
     members_of = rounds(
         map(query, range(done, len(queries))), batch_size, key=lambda q: q.engine_key
@@ -305,6 +321,7 @@ def _store_outcome(
         query_space=space.name,
         provenance=outcome.provenance,
         status=CmpStatus.LEARNED,
+        start_qpos=query.plan.start_qpos(robot),
         gains=gains_record(robot.gains["low"], learning),
         e_p=result.final.e_p,
         mean_error_m=result.final.mean_error_m,

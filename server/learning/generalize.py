@@ -22,6 +22,7 @@ from server.learning.gpr.space import (
     GOAL_OFFSET_3D,
     KNOWN_SPACES,
     QUERY_SPACE_KEY,
+    START_GOAL,
     QuerySpace,
     space_for,
 )
@@ -36,6 +37,7 @@ __all__ = [
     "PRIOR_STD",
     "QUERY_SPACE_KEY",
     "REFIT_GROWTH",
+    "START_GOAL",
     "CmpStd",
     "ExampleSource",
     "FitState",

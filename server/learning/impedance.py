@@ -1,7 +1,11 @@
 """Cartesian impedance control of eq. 7, written once.
 
     tau_u = J^T (K_p e + K_d e_dot + K_i e_ddot) - N K_n q_dot + tau_f(s)          (7)
-            [+ N K_q (q_home - q)]   (optional null-space posture spring, K_q = 0 by default)
+            [+ N K_q (q_0 - q)]      (optional null-space posture spring, K_q = 0 by default)
+
+q_0 is the posture the execution started from (``ExecutionPlan.q0_rad``; home by default):
+the spring holds the self-motion where the movement began, so a movement that starts away
+from home is not pulled toward home through the null space.
 
 The learning signal of eq. 13 is server/learning/learning_signal.py; ``ImpedanceLaw.command``
 computes it in the same product with J^T, the engines' per-step form.
@@ -67,14 +71,19 @@ class ImpedanceLaw:
         q_dot_rad_s: FloatArray,
         tau_f_nm: FloatArray,
         e_ddot_m_s2: FloatArray | None = None,
+        *,
+        q_rest_rad: FloatArray | None = None,
     ) -> FloatArray:
         """tau_u of eq. 7, clipped to the motor limits. Shape (B, M) [N m].
 
         ``J`` Shape (B, 3, nv) [m/rad]; ``e_m``, ``e_dot_m_s`` Shape (B, 3); ``q_rad``,
         ``q_dot_rad_s`` Shape (B, nv); ``tau_f_nm`` Shape (B, M), the TP's output (eq. 8);
-        ``e_ddot_m_s2`` Shape (B, 3), needed when K_i != 0.
+        ``e_ddot_m_s2`` Shape (B, 3), needed when K_i != 0; ``q_rest_rad`` Shape (B, nv) or
+        (nv,): the posture spring's reference q_0 (default: home).
         """
-        tau, _ = self.command(J, e_m, e_dot_m_s, q_rad, q_dot_rad_s, tau_f_nm, e_ddot_m_s2)
+        tau, _ = self.command(
+            J, e_m, e_dot_m_s, q_rad, q_dot_rad_s, tau_f_nm, e_ddot_m_s2, q_rest_rad=q_rest_rad
+        )
         return self.saturate(tau)
 
     def command(
@@ -87,12 +96,14 @@ class ImpedanceLaw:
         tau_f_nm: FloatArray,
         e_ddot_m_s2: FloatArray | None = None,
         learning: LearningGains | None = None,
+        *,
+        q_rest_rad: FloatArray | None = None,
     ) -> tuple[FloatArray, FloatArray | None]:
         """(tau_u of eq. 7 *unclipped*, eps of eq. 13 or None), each Shape (B, M) [N m].
 
         The engines' per-step form: with ``learning``, the impedance force and eq. 13's
         force share one product with J^T. Saturate tau with :meth:`saturate` (or let the
-        motors' ctrlrange do it).
+        motors' ctrlrange do it). ``q_rest_rad``: as in :meth:`torque`.
         """
         g = self.gains
         force = self.impedance_force(e_m, e_dot_m_s, e_ddot_m_s2)
@@ -107,7 +118,8 @@ class ImpedanceLaw:
         if self.has_nullspace_term:
             tau_0 = -g.kn_nms_per_rad * q_dot_rad_s
             if g.kq_nm_per_rad != 0.0:
-                tau_0 = tau_0 + g.kq_nm_per_rad * (self.q_home_rad - q_rad)
+                q_0 = self.q_home_rad if q_rest_rad is None else q_rest_rad
+                tau_0 = tau_0 + g.kq_nm_per_rad * (q_0 - q_rad)
             tau = tau + nullspace_project(J, tau_0)
         return tau, eps
 

@@ -11,7 +11,7 @@ refits from scratch only when it cannot (see ``server.learning.gpr.cache``).
 from __future__ import annotations
 
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -26,7 +26,9 @@ from server.jobs.gpr_examples import LearnedSource, NoExamplesError
 from server.learning.cmp import MAX_ABS_QUERY, Cmp
 from server.learning.errors import InvalidInputError
 from server.learning.generalize import GprCache, GprModel, space_for
+from server.learning.robots import Robot
 from server.learning.validation import bounded_array
+from server.learning.workspace import start_posture
 
 _EXAMPLE_INDEX = re.compile(r"examples\[(\d+)\]")
 
@@ -75,9 +77,12 @@ def estimate(
     query_space: str | None,
     persist: bool = False,
     name: str | None = None,
+    load_robot: Callable[[str], Robot] | None = None,
 ) -> Generalization:
     """The estimate at ``query``, fitting or updating the cached model as needed; with
-    ``persist`` it is stored as an untrained CMP with provenance ``generalized``."""
+    ``persist`` it is stored as an untrained CMP with provenance ``generalized``, with the
+    start posture of its DMP where ``load_robot`` gives the robot and the arm reaches the
+    start (else none: a job computes it, and refuses a movement the arm cannot run)."""
     # A read session: a cached query must not take SQLite's write lock.
     with database.read() as session:
         learned = resolve_space(session, robot=robot, query=query, query_space=query_space)
@@ -88,6 +93,10 @@ def estimate(
         return answer
     metadata = {**estimate.cmp.metadata, "std_scalar": estimate.std_scalar}
     cmp = Cmp(dmp=estimate.cmp.dmp, tp=estimate.cmp.tp, c=estimate.cmp.c, metadata=metadata)
+    start_qpos = None
+    if load_robot is not None:
+        start = start_posture(load_robot(robot), cmp.dmp.y0)
+        start_qpos = start.qpos.tolist() if start.reached else None
     with database.transaction() as session:
         record = repo.create_cmp(
             session,
@@ -97,6 +106,7 @@ def estimate(
             query_space=learned.name,
             provenance=Provenance.GENERALIZED,
             status=CmpStatus.UNTRAINED,
+            start_qpos=start_qpos,
         )
         cmp_id = record.id
     return Generalization(robot, learned.name, list(query), answer.result, cmp_id)

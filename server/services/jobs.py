@@ -1,9 +1,10 @@
 """Job admission: what POST /jobs refuses before a job is queued, and the job's row.
 
 A job is refused now, with a 422 naming the field or a 409, rather than failing minutes
-later in a worker: an expand query no movement can be made of, a CMP movement too long to
-run or starting away from the robot's home, a TP to start from or CMPs to generalize from
-that are not stored. What is admitted is written as a queued job (not committed: the caller
+later in a worker: an expand query no movement can be made of (or, in ``start_goal``, whose
+start or path the arm cannot reach), a CMP movement too long to run or that the arm cannot
+run from its start posture, a TP to start from or CMPs to generalize from that are not
+stored. What is admitted is written as a queued job (not committed: the caller
 commits, then hands the job to a runner).
 """
 
@@ -19,12 +20,17 @@ from db.models import CmpRecord, JobRecord
 from db.repository import jobs as repo
 from db.repository.cmp_queries import get_cmp
 from server.jobs.gpr_examples import learned_examples
-from server.jobs.spaces import DURATION_RANGE_S, check_expand_query, default_expand_space
+from server.jobs.spaces import (
+    DURATION_RANGE_S,
+    check_expand_query,
+    check_reachable_query,
+    default_expand_space,
+)
 from server.learning.dmp import Dmp
 from server.learning.errors import InvalidInputError
 from server.learning.gpr.space import space_for
 from server.learning.robots import Robot
-from server.learning.sim.plan import MAX_START_GAP_M, start_gap_m
+from server.learning.workspace import check_movement
 
 #: The longest movement a learn or evaluate job runs [s], as for expand queries.
 MAX_JOB_MOVEMENT_S = DURATION_RANGE_S[1]
@@ -50,15 +56,20 @@ def create_expand_job(
     """A queued expand job of ``robot`` (its registered name goes into the params) if every
     query is a movement an expand job can make; InvalidInputError("robot"/"queries.i")
     else. ``params``: the request as the job stores it."""
-    name = load_robot(robot).name
+    arm = load_robot(robot)
     dims = {len(q) for q in queries}
     if len(dims) != 1:
         raise InvalidInputError("queries", "all queries need the same dimension")
     space = default_expand_space(dims.pop())  # validates the dimension
+    checked = []
     for i, query in enumerate(queries):  # refused now, not when the job runs
         field = f"queries.{i}"
-        check_expand_query(space, space.validate_query(query, field), field)
-    return repo.create_job(session, type="expand", params={**params, "robot": name})
+        c = space.validate_query(query, field)
+        check_expand_query(space, c, field)
+        checked.append((c, field))
+    for c, field in checked:  # after the cheap checks: about 20 ms a start_goal query
+        check_reachable_query(arm, space, c, field)
+    return repo.create_job(session, type="expand", params={**params, "robot": arm.name})
 
 
 def create_cmp_job(
@@ -82,24 +93,25 @@ def create_cmp_job(
             f"cmp {cmp.id}'s movement lasts {dmp.tau_s:.4g} s; a job runs movements of at "
             f"most {MAX_JOB_MOVEMENT_S:g} s",
         )
+    _check_movement(load_robot(cmp.robot), cmp, dmp)
     if kind == "learn":
-        _check_start(load_robot(cmp.robot), cmp.id, dmp)
         _check_init(database, cmp, init)
     return repo.create_job(session, type=kind, params={**params, "robot": cmp.robot})
 
 
-def _check_start(robot: Robot, cmp_id: int, dmp: Dmp) -> None:
-    """Refuse to learn a movement that starts away from home: it could never converge."""
-    home = robot.home_ee_position_m()
-    gap = start_gap_m(home, dmp)
-    if gap > MAX_START_GAP_M:
-        where = ", ".join(f"{v:.4f}" for v in home)
+def _check_movement(robot: Robot, cmp: CmpRecord, dmp: Dmp) -> None:
+    """Refuse a CMP whose path the arm cannot follow from its start posture (the stored
+    one; computed from y0 for a CMP stored before start postures): it could never converge.
+    The message names the first sample of the path that fails, and why."""
+    try:
+        check = check_movement(robot, dmp, q_start=cmp.start_qpos)
+    except InvalidInputError as exc:  # a stored posture that does not fit the robot
+        raise InvalidInputError("cmp_id", f"cmp {cmp.id}'s {exc}") from None
+    if check.failure is not None:
         raise InvalidInputError(
             "cmp_id",
-            f"cmp {cmp_id}'s movement starts {gap * 1e3:.1f} mm from {robot.name}'s home end "
-            f"effector ({where}) m; every execution starts at home, so its error cannot fall "
-            f"below that gap: store a demonstration that starts within "
-            f"{MAX_START_GAP_M * 1e3:g} mm of it",
+            f"{robot.name} cannot run cmp {cmp.id}'s movement from its start posture: "
+            f"{check.failure.message()}",
         )
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import mujoco
 import numpy as np
 import pytest
 
@@ -16,7 +15,7 @@ from server.learning.rls import RecursiveRegression
 from server.learning.robots import load_robot
 from server.learning.sim.factory import make_engine
 from server.learning.sim.plan import plans_for
-from tests.utils import iiwa_or_skip
+from tests.utils import hand_written_loop, iiwa_or_skip
 
 
 @pytest.fixture(scope="module")
@@ -31,44 +30,13 @@ def two_plans(coman):
     return plans_for(coman, [reach_dmp(coman, offset) for offset in offsets])
 
 
-def _hand_written_loop(robot, plan, gains_eq13: LearningGains, w0: np.ndarray, *, lam, p0):
-    """Eq. 7 and eq. 10-13 written out here, independently of the engine: plain MjData,
-    mj_jacSite, the per-sample RecursiveRegression.update. Returns (positions, weights)."""
-    engine = make_engine(robot)
-    model, law = engine.plant.model, engine.plant.law
-    data = mujoco.MjData(model)
-    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
-    mujoco.mj_forward(model, data)
-    site = engine.plant.ee_site_id
-    regression = RecursiveRegression(w0, P0=p0, lam=lam)
-    jac = np.zeros((3, model.nv))
-    positions = np.empty((plan.n_steps, 3))
-    for k in range(plan.n_steps):
-        mujoco.mj_kinematics(model, data)  # mj_step left the kinematics of step k - 1
-        mujoco.mj_comPos(model, data)
-        mujoco.mj_jacSite(model, data, jac, None, site)
-        p = data.site_xpos[site].copy()
-        e = plan.p_d_m[k] - p
-        e_dot = plan.p_dot_d_m_s[k] - jac @ data.qvel
-        tau_f = plan.psi_normalized[k] @ regression.w.T  # eq. 8 with w(k)
-        tau = law.torque(
-            jac[None], e[None], e_dot[None], data.qpos[None], data.qvel[None], tau_f[None]
-        )[0]
-        eps = jac.T @ (gains_eq13.alpha_t * e + gains_eq13.beta_t * e_dot)  # eq. 13
-        positions[k] = p
-        data.ctrl[:] = tau
-        mujoco.mj_step(model, data)
-        regression.update(plan.psi[k], eps)  # eq. 10-11 after step k: w(k+1)
-    return positions, regression.w
-
-
 def test_engine_is_eq7_and_eq10_13_step_by_step(coman, two_plans) -> None:
     """Both backends against a loop written out in the test, over one learning execution
     from a nonzero TP: same path to 1e-9 m, same end weights to 1e-9 N m."""
     plan = two_plans[1]
     gains = learning_gains(coman)
     w0 = np.random.default_rng(0).normal(0.0, 0.5, (coman.dof, plan.n_basis))
-    expected_p, expected_w = _hand_written_loop(coman, plan, gains, w0, lam=0.995, p0=1.0)
+    expected_p, expected_w, _ = hand_written_loop(coman, plan, gains, w0, lam=0.995, p0=1.0)
     for backend in ("exact", "reference"):
         with make_engine(coman, backend) as engine:
             regression = RecursiveRegression(w0, P0=1.0, lam=0.995)

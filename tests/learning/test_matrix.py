@@ -9,6 +9,7 @@ import pytest
 from server.experiments.matrix import Movement, movements, run_matrix
 from server.experiments.reachability import reachable
 from server.learning.errors import InvalidInputError
+from server.learning.path_check import check_path
 from server.learning.robots import load_robot
 from server.learning.sim.factory import make_engine
 from server.learning.sim.plan import ExecutionPlan
@@ -45,11 +46,44 @@ def test_slow_matrix_movements_converge(name: str) -> None:
 def test_every_matrix_movement_is_reachable_and_a_far_one_is_not() -> None:
     coman = load_robot("coman_arm")
     for movement in movements():
-        plan = ExecutionPlan(movement.dmp(coman), coman.timestep_s)
+        plan = movement.plan(coman)
         assert reachable(coman, plan.p_d_m), movement.name
+        assert check_path(coman, plan.p_d_m, plan.start_qpos(coman)).reachable, movement.name
     # 25 cm diagonally forward needs coman's elbow straighter than its limit.
     far = Movement("far", (0.15, 0.2, 0.0), duration_s=1.5)
-    assert not reachable(coman, ExecutionPlan(far.dmp(coman), coman.timestep_s).p_d_m)
+    path = ExecutionPlan(far.dmp(coman), coman.timestep_s).p_d_m
+    assert not reachable(coman, path)
+    check = check_path(coman, path, coman.home_qpos)
+    assert check.failure is not None and check.failure.reason == "singular"
+    assert 0.3 * len(path) < check.failure.index < len(path)  # measured: sample 990 of 1500
+
+
+def test_every_matrix_movement_is_reachable_on_iiwa14() -> None:
+    robot = iiwa_or_skip()
+    for movement in movements():
+        plan = movement.plan(robot)
+        assert check_path(robot, plan.p_d_m, plan.start_qpos(robot)).reachable, movement.name
+
+
+@pytest.mark.parametrize("name", ["coman_arm", "iiwa14"])
+def test_movements_that_start_away_from_home_converge(name: str) -> None:
+    """The rows that start 3, 5 and 8 cm from home (+x, -y, +z): each learned from its IK
+    start posture, measured in 3 executions on both robots (2 learning + the check)."""
+    robot = load_robot(name) if name == "coman_arm" else iiwa_or_skip()
+    away = [m for m in movements() if any(m.start_m)]
+    assert len(away) == 3
+    for movement in away:
+        offset_mm = np.linalg.norm(movement.start_m) * 1e3
+        assert 30.0 - 1e-9 <= offset_mm <= 80.0 + 1e-9, movement.name
+        plan = movement.plan(robot)
+        assert not np.array_equal(plan.start_qpos(robot), robot.home_qpos)
+    rows = run_matrix(robot, away)
+    for row in rows:
+        result = row.result
+        assert result.converged, f"{row.movement.name}: {result.stop_reason}"
+        assert result.executions <= 4, row.movement.name  # the matrix's median goal
+        assert result.final.mean_error_m < 1e-3  # e_c: 1 mm mean, TP fixed
+        assert result.trace[0].mean_error_m > 2.5e-3  # it had something to learn
 
 
 def test_demonstration_sampling_never_reaches_the_simulation() -> None:

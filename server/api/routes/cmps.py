@@ -38,6 +38,7 @@ from server.api.schemas.cmps import (
 from server.api.schemas.common import MAX_ROW_ID, RowId, RowOffset, problem_responses
 from server.learning.cmp import Cmp
 from server.learning.dmp import Dmp
+from server.services.cmps import reachable_start_qpos
 
 router = APIRouter(prefix="/cmps", tags=["cmps"])
 #: Largest page of GET /cmps.
@@ -63,11 +64,16 @@ _LEARN_LINK = {
 def create_cmp(
     body: CmpCreate, session: SessionDep, catalog: CatalogDep, response: Response
 ) -> CmpPublic:
-    """Fit the DMP (eq. 2-6) to the demonstration and store an untrained CMP (no TP yet)."""
+    """Fit the DMP (eq. 2-6) to the demonstration and store an untrained CMP (no TP yet)
+    with its start posture (the IK posture of the DMP's start); 422 naming
+    ``demonstration`` when the arm cannot reach its start or follow its path."""
     robot = catalog.describe(body.robot)
     demo = body.demonstration
     with field_prefix("demonstration"):
         dmp = Dmp.fit(demo.times, demo.positions, n_basis=body.n_basis)
+    start_qpos = reachable_start_qpos(
+        catalog.registry.load_robot(robot.name), dmp, field="demonstration", times_s=demo.times
+    )
     with fields_renamed({"c": "query"}):
         cmp = Cmp(dmp=dmp, tp=None, c=body.query, metadata=body.metadata)  # type: ignore[arg-type]
     ensure_robot(session, name=robot.name, dof=robot.dof, joint_names=robot.joint_names)
@@ -78,6 +84,7 @@ def create_cmp(
         cmp=cmp,
         query_space=body.query_space,
         provenance=Provenance.ZERO,
+        start_qpos=start_qpos,
     )
     session.commit()
     response.headers["Location"] = f"/api/v1/cmps/{record.id}"

@@ -72,6 +72,7 @@ async def estimate(
             query_space=body.query_space,
             persist=body.persist,
             name=body.name,
+            load_robot=catalog.registry.load_robot,
         )
     )
     if answer.cmp_id is not None:

@@ -18,6 +18,7 @@ from server.api.schemas.transfer import CmpExport
 from server.jobs.gains import check_gains_record
 from server.learning.cmp import Cmp
 from server.learning.tp import check_within_limits
+from server.services.cmps import checked_start_qpos
 
 #: An imported TP may ask up to this multiple of a motor's limit (learning stops at 1.5x).
 IMPORT_TP_LIMIT_FACTOR = 10.0
@@ -34,7 +35,8 @@ router = APIRouter(prefix="/cmps", tags=["cmps"])
 def import_cmp(
     body: CmpExport, session: SessionDep, catalog: CatalogDep, response: Response
 ) -> CmpPublic:
-    """Store an exported CMP as a new one (new id, version 1, provenance ``imported``)."""
+    """Store an exported CMP as a new one (new id, version 1, provenance ``imported``); its
+    ``start_qpos`` is checked when given, computed from the DMP's start when not."""
     robot = catalog.describe(body.robot)
     document = body.model_dump(include={"dmp", "tp", "metadata"})
     document["c"] = body.query
@@ -45,6 +47,8 @@ def import_cmp(
         check_within_limits(cmp.tp, limit_nm, IMPORT_TP_LIMIT_FACTOR)
     if body.gains is not None:
         check_gains_record(body.gains)
+    model = catalog.registry.load_robot(robot.name)
+    start_qpos = checked_start_qpos(model, cmp.dmp, body.start_qpos)
     ensure_robot(session, name=robot.name, dof=robot.dof, joint_names=robot.joint_names)
     record = repo.create_cmp(
         session,
@@ -57,6 +61,7 @@ def import_cmp(
         gains=body.gains,
         e_p=body.e_p,
         mean_error_m=body.mean_error_m,
+        start_qpos=start_qpos,
     )
     session.commit()
     response.headers["Location"] = f"/api/v1/cmps/{record.id}"

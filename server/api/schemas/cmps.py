@@ -21,6 +21,16 @@ QuerySpace = Annotated[
     ),
 ]
 Position = Annotated[list[float], Field(min_length=3, max_length=3, description="x, y, z [m]")]
+StartQpos = Annotated[
+    Vector | None,
+    Field(
+        max_length=64,
+        description="The posture every execution starts from, at rest [rad], one value per "
+        "joint: the inverse kinematics of the DMP's start (joint limits kept, redundant "
+        "joints resolved toward home). Null on CMPs stored before it existed: computed when "
+        "a job runs.",
+    ),
+]
 #: Longest demonstration accepted [samples].
 MAX_SAMPLES = 100_000
 
@@ -134,6 +144,7 @@ class CmpPublic(BaseModel):
     e_p: float | None = Field(description="last verified summed tracking error (eq. 14) [m]")
     mean_error_m: float | None
     source_job_id: int | None
+    start_qpos: StartQpos
     metadata: dict[str, object]
     created_at: datetime
     updated_at: datetime

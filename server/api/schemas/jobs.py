@@ -122,8 +122,11 @@ class _ExpandJobTarget(BaseModel):
         Field(
             min_length=1,
             max_length=1000,
-            description="Queries c: (dx, dy[, dz]) [m] goal "
-            "offsets, or (dx, dy, duration_s, payload_kg).",
+            description="Queries c: (dx, dy[, dz]) [m] goal offsets from home (goal_offset), "
+            "(dx, dy, duration_s, payload_kg) (goal_duration_payload), or (start x, y, z, goal "
+            "x, y, z) [m] in the base frame (start_goal: each execution starts at rest at the "
+            "start's inverse-kinematics posture; a start or path the arm cannot reach is "
+            "refused, naming the query).",
         ),
     ]
     batch_size: Int = Field(

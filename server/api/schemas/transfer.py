@@ -5,7 +5,11 @@ Version 1, one JSON object::
     {"schema_version": 1, "robot": str, "name": str, "query_space": str,
      "query": [float, ...], "dmp": {Dmp.to_dict()}, "tp": {TorquePrimitive.to_dict()} | null,
      "gains": {str: float} | null, "e_p": float | null, "mean_error_m": float | null,
-     "status": "untrained" | "learned", "provenance": str, "metadata": {...}}
+     "status": "untrained" | "learned", "provenance": str, "metadata": {...},
+     "start_qpos": [float, ...] | null}
+
+``start_qpos`` (added within version 1, optional on import): the posture the CMP's
+executions start from [rad]; computed from the DMP's start y0 when absent or null.
 
 Floats are written as the shortest decimal that reads back to the same float64, so
 export -> import -> export reproduces every number bit for bit. An imported CMP gets a new
@@ -18,7 +22,14 @@ from typing import Literal
 
 from pydantic import BaseModel, Field
 
-from server.api.schemas.cmps import CmpStatusName, DmpModel, ProvenanceName, QuerySpace, TpModel
+from server.api.schemas.cmps import (
+    CmpStatusName,
+    DmpModel,
+    ProvenanceName,
+    QuerySpace,
+    StartQpos,
+    TpModel,
+)
 from server.api.schemas.common import STRICT_INPUT, Metadata, Vector
 
 SCHEMA_VERSION: Literal[1] = 1
@@ -42,3 +53,4 @@ class CmpExport(BaseModel):
         "imported", description="where the exported CMP came from (informational on import)"
     )
     metadata: Metadata = Field(default_factory=dict)
+    start_qpos: StartQpos = None

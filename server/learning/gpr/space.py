@@ -90,11 +90,16 @@ GOAL_OFFSET_3D = QuerySpace("goal_offset", ("dx_m", "dy_m", "dz_m"))
 GOAL_DURATION_PAYLOAD = QuerySpace(
     "goal_duration_payload", ("dx_m", "dy_m", "duration_s", "payload_kg")
 )
+#: Where the movement starts and where it ends, both in the robot's base frame [m]: GPR
+#: generalizes over the start too (its executions start at the start's IK posture).
+START_GOAL = QuerySpace(
+    "start_goal", ("start_x_m", "start_y_m", "start_z_m", "goal_x_m", "goal_y_m", "goal_z_m")
+)
 #: The spaces whose dimensions have names, by (name, dimension): the one list of them that
 #: the API, the jobs and the database's rows (which store name and dimension only) share.
 KNOWN_SPACES: Mapping[tuple[str, int], QuerySpace] = {
     (space.name, space.n_dims): space
-    for space in (GOAL_OFFSET_2D, GOAL_OFFSET_3D, GOAL_DURATION_PAYLOAD)
+    for space in (GOAL_OFFSET_2D, GOAL_OFFSET_3D, GOAL_DURATION_PAYLOAD, START_GOAL)
 }
 
 

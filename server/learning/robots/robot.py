@@ -21,7 +21,8 @@ class ImpedanceGains:
     ``kp_n_per_m`` K_p [N/m], ``kd_ns_per_m`` K_d [N s/m], ``kn_nms_per_rad`` null-space joint
     damping K_n [N m s/rad] (applied as -N K_n q_dot), ``ki`` K_i on the acceleration error
     [N s^2/m] (eq. 7; 0 by default, as the paper does not give it), ``kq_nm_per_rad``
-    null-space posture stiffness toward the home posture [N m/rad] (our addition, 0 by default:
+    null-space posture stiffness toward the execution's start posture (home unless it starts
+    elsewhere) [N m/rad] (our addition, 0 by default:
     a 7-DOF arm under a 3-D position task has 4 self-motion DOF that gravity pulls into the
     joint limits within 2 s; damping alone only slows them down).
     """

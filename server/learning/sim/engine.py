@@ -104,8 +104,9 @@ class PerStepEngine:
         regressions: Sequence[RecursiveRegression],
         learn: Sequence[bool],
     ) -> list[ExecutionRecord]:
-        """Execute each plan from the home posture; where ``learn``, eq. 10-11 update its
-        regression's weights (and covariances) at every step. Returns one record per plan."""
+        """Execute each plan from rest at its start posture (``plan.q0_rad``, default home);
+        where ``learn``, eq. 10-11 update its regression's weights (and covariances) at every
+        step. Plans of different start postures share a batch. Returns one record per plan."""
         if not (len(plans) == len(regressions) == len(learn)) or not plans:
             raise InvalidInputError("plans", "needs one regression and flag per plan, >= 1 plan")
         M = self.plant.n_joints
@@ -116,6 +117,11 @@ class PerStepEngine:
                 )
             if not np.isclose(plan.dt_s, self.plant.timestep_s):
                 raise InvalidInputError("plan.dt_s", "plans run at the model's timestep")
+            if plan.q0_rad is not None and plan.q0_rad.shape != (self.plant.model.nq,):
+                raise InvalidInputError(
+                    "plan.q0_rad",
+                    f"expected shape ({self.plant.model.nq},), got {plan.q0_rad.shape}",
+                )
         groups: dict[int, list[int]] = {}
         for i, plan in enumerate(plans):
             groups.setdefault(plan.n_steps, []).append(i)
@@ -171,8 +177,10 @@ class PerStepEngine:
         tau_rec = np.empty((L, B, M))
         force_rec = np.zeros((L, B))
         touches = self.plant.contacts.any
+        home = self.plant.robot.home_qpos
+        q0 = np.stack([home if plan.q0_rad is None else plan.q0_rad for plan in plans])
         stepper = self._stepper(B)
-        stepper.reset()
+        stepper.reset(q0)
         p_dot_prev = np.zeros((B, 3))
         free = np.ones(B, dtype=bool)  # no contact yet in this execution (learn_in_contact)
         with np.errstate(all="ignore"):  # a diverging simulation is reported, not raised
@@ -188,7 +196,7 @@ class PerStepEngine:
                     p_dot_prev = p_dot
                 # The motors clamp ctrl to +-tau_max in MuJoCo (checked in __init__): the
                 # recorded command is saturated once after the loop, the same numbers.
-                tau, eps = law.command(J, e, e_dot, q, q_dot, tau_f, e_ddot, signal)
+                tau, eps = law.command(J, e, e_dot, q, q_dot, tau_f, e_ddot, signal, q_rest_rad=q0)
                 p_rec[k], q_rec[k], tau_rec[k] = p, q, tau
                 stepper.apply(tau)
                 if touches:

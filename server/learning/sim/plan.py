@@ -14,7 +14,8 @@ from server.learning.phase import TorquePhase
 from server.learning.rls import IterationSchedule
 from server.learning.robots import Robot
 from server.learning.tp import ALPHA_S, TorquePrimitive
-from server.learning.validation import FloatArray, positive
+from server.learning.validation import FloatArray, finite_array, positive
+from server.learning.workspace import start_posture
 
 
 @dataclass(frozen=True, eq=False)
@@ -24,12 +25,16 @@ class ExecutionPlan:
     ``p_d_m``, ``p_dot_d_m_s``, ``p_ddot_d_m_s2`` Shape (L, 3), base frame; step k is time
     k dt. The demonstration's own sampling never enters: the DMP is integrated at ``dt_s``.
     ``n_basis`` and ``alpha_s`` fix the TP basis (eq. 8-9) over the same L steps.
+    ``q0_rad`` Shape (nq,): the posture every execution starts from, at rest (the IK
+    posture of the DMP's y0, ``server.learning.workspace.start_posture``), and the reference
+    of eq. 7's null-space posture spring; None: the robot's home keyframe.
     """
 
     dmp: Dmp
     dt_s: float
     n_basis: int = 30
     alpha_s: float = ALPHA_S
+    q0_rad: FloatArray | None = None
     times_s: FloatArray = field(init=False, repr=False)
     p_d_m: FloatArray = field(init=False, repr=False)
     p_dot_d_m_s: FloatArray = field(init=False, repr=False)
@@ -41,6 +46,8 @@ class ExecutionPlan:
             raise InvalidInputError(
                 "dmp.w", f"a Cartesian position DMP has 3 DOF, not {self.dmp.n_dof}"
             )
+        if self.q0_rad is not None:
+            object.__setattr__(self, "q0_rad", finite_array("q0_rad", self.q0_rad, (None,)))
         n_steps = max(2, math.ceil(self.dmp.tau_s / dt - 1e-9))
         traj = self.dmp.rollout(dt, duration_s=n_steps * dt)
         object.__setattr__(self, "times_s", traj.times_s[:n_steps])
@@ -56,6 +63,10 @@ class ExecutionPlan:
     @property
     def tau_s(self) -> float:
         return self.dmp.tau_s
+
+    def start_qpos(self, robot: Robot) -> FloatArray:
+        """The posture its executions start from on ``robot``. Shape (nq,) [rad]."""
+        return robot.home_qpos if self.q0_rad is None else self.q0_rad
 
     @cached_property
     def basis(self) -> RbfBasis:
@@ -112,18 +123,14 @@ class ExecutionPlan:
         return self.psi_normalized @ tp.w.T
 
 
-def plans_for(robot: Robot, dmps: Sequence[Dmp], n_basis: int = 30) -> list[ExecutionPlan]:
-    """One plan per DMP at the robot's timestep, with ``n_basis`` TP bases."""
-    return [ExecutionPlan(dmp, robot.timestep_s, n_basis=n_basis) for dmp in dmps]
-
-
-#: How far a DMP may start from the robot's home end effector and still be learned [m].
-#: Every execution starts at rest in the home posture, so the gap is an error at t = 0 that
-#: no TP can remove; measured on a 1 s coman_arm reach: 2 mm converged in 7 executions,
-#: 4 mm never (15 executions, 1.75 mm mean error for e_c's 1 mm).
-MAX_START_GAP_M = 2e-3
-
-
-def start_gap_m(home_ee_m: FloatArray, dmp: Dmp) -> float:
-    """Distance from the home end-effector position (base frame) to the DMP's start [m]."""
-    return float(math.dist(home_ee_m, dmp.y0))
+def plans_for(
+    robot: Robot, dmps: Sequence[Dmp], n_basis: int = 30, *, from_start: bool = False
+) -> list[ExecutionPlan]:
+    """One plan per DMP at the robot's timestep, with ``n_basis`` TP bases, starting at home;
+    ``from_start``: at the IK posture of each DMP's y0 (``workspace.start_posture``; an
+    unreachable start raises InvalidInputError naming ``dmps.i``)."""
+    plans = []
+    for i, dmp in enumerate(dmps):
+        q0 = start_posture(robot, dmp.y0).require(f"dmps.{i}") if from_start else None
+        plans.append(ExecutionPlan(dmp, robot.timestep_s, n_basis=n_basis, q0_rad=q0))
+    return plans

@@ -34,8 +34,9 @@ _BAD = [
 
 
 class Stepper(Protocol):
-    def reset(self) -> None:
-        """Every simulation at rest in the home keyframe, kinematics evaluated."""
+    def reset(self, q0_rad: FloatArray) -> None:
+        """Every simulation b at rest at posture ``q0_rad[b]`` (Shape (B, nq)), from the home
+        keyframe (its other state), kinematics evaluated."""
 
     def observe(self) -> Observation:
         """(q, q_dot, p, J) at the current state."""
@@ -99,8 +100,12 @@ class BatchStepper:
             levi_civita[i, j, k], levi_civita[i, k, j] = 1.0, -1.0
         self._levi_civita = levi_civita.transpose(1, 2, 0).reshape(9, 3)
 
-    def reset(self) -> None:
-        self.batch.reset(keyframe=self._key, stage=_VEL)
+    def reset(self, q0_rad: FloatArray) -> None:
+        # A reset computes no stage here: the postures are written to the state rows and
+        # the forward pass runs once, on them (Batch.reset discards earlier writes).
+        self.batch.reset(keyframe=self._key, stage=_NONE)
+        self._qpos[:] = q0_rad
+        self.batch.forward(stage=_VEL)
         self.batch.warning[...] = 0
 
     def observe(self) -> Observation:
@@ -150,9 +155,10 @@ class LoopStepper:
         self._contacts = plant.contacts if plant.contacts.any else None
         self._force = np.zeros(nsim)
 
-    def reset(self) -> None:
-        for data in self.datas:
+    def reset(self, q0_rad: FloatArray) -> None:
+        for data, q0 in zip(self.datas, q0_rad, strict=True):
             mujoco.mj_resetDataKeyframe(self.model, data, self._key)
+            data.qpos[:] = q0
             mujoco.mj_forward(self.model, data)
 
     def observe(self) -> Observation:
