@@ -8,7 +8,11 @@ from fastapi.testclient import TestClient
 from db.engine import Database
 from db.repository import cmps as repo
 from server.api.schemas.cmps import MAX_SAMPLES
-from tests.utils import cmp_create_body
+from server.learning.dmp import Dmp
+from server.learning.kinematics import JOINT_MARGIN_RAD
+from server.learning.robots import load_robot
+from server.learning.workspace import check_movement
+from tests.utils import cmp_create_body, demonstration_body, table_snapshot
 
 CMPS = "/api/v1/cmps"
 
@@ -47,6 +51,59 @@ def test_create_fits_the_dmp_to_the_demonstration(api: TestClient) -> None:
     assert err_m < 1e-3  # 1 mm over a 10 cm reach with 20 bases
     assert np.abs(positions[-1] - demo[-1]).max() < 1e-3  # reaches the goal within 1 mm
     assert np.array(motion["velocities"]).shape == positions.shape
+
+
+def test_create_stores_the_start_posture(api: TestClient) -> None:
+    """start_qpos: the IK posture of the fitted DMP's start. From home (to 0.1 mm) it is the
+    home posture itself; 5 cm away, a posture that reaches it within 0.1 mm inside the joint
+    ranges less their 0.05 rad margin."""
+    robot = load_robot("coman_arm")
+    at_home = _create(api)
+    assert at_home["start_qpos"] == robot.home_qpos.tolist()
+    start = robot.home_ee_position_m() + np.array([0.0, -0.05, 0.0])
+    away = _create(api, demonstration=demonstration_body(start_m=start))
+    q = np.array(away["start_qpos"])
+    assert np.linalg.norm(robot.ee_position_m(q) - np.array(away["dmp"]["y0"])) < 1e-4  # m
+    lo, hi = robot.model.jnt_range.T
+    assert np.all(q >= lo + JOINT_MARGIN_RAD) and np.all(q <= hi - JOINT_MARGIN_RAD)
+    assert api.get(f"{CMPS}/{away['id']}").json()["start_qpos"] == away["start_qpos"]
+
+
+def test_create_refuses_a_start_or_path_the_arm_cannot_reach(
+    api: TestClient, database: Database
+) -> None:
+    """A 422 naming ``demonstration``: the start (sample 0), or the demonstration's sample at
+    the first sample of the DMP's path that fails, and why. Nothing is stored."""
+    robot = load_robot("coman_arm")
+    home = robot.home_ee_position_m()
+    before = table_snapshot(database.engine)
+    far = demonstration_body(start_m=home + np.array([1.0, 0.0, 0.0]))
+    detail = _refused(api.post(CMPS, json=cmp_create_body(demonstration=far)))
+    assert detail.startswith(
+        "demonstration: coman_arm cannot reach the start of the movement: "
+        "sample 0 (t = 0.000 s) at ("
+    )
+    assert "out of reach by" in detail
+    beyond = demonstration_body(offset_m=(0.5, 0.0, 0.0))  # 50 cm forward: past the stretched arm
+    body = cmp_create_body(demonstration=beyond)
+    detail = _refused(api.post(CMPS, json=body))
+    dmp = Dmp.fit(beyond["times"], beyond["positions"], n_basis=body["n_basis"])
+    failure = check_movement(robot, dmp).failure
+    assert failure is not None and failure.time_s is not None and failure.index > 0
+    sample = int(np.argmin(np.abs(np.array(beyond["times"]) - failure.time_s)))
+    assert detail.startswith(
+        f"demonstration: coman_arm cannot follow the demonstration from its sample {sample} "
+        f"(t = {beyond['times'][sample]:.3f} s) on: the DMP's path at sample {failure.index} "
+    )
+    assert "singular posture" in detail
+    assert table_snapshot(database.engine) == before
+
+
+def _refused(response) -> str:
+    assert response.status_code == 422, response.text
+    (error,) = response.json()["errors"]
+    assert error["field"] == "demonstration"
+    return str(response.json()["detail"])
 
 
 def test_get_list_patch_delete(api: TestClient) -> None:

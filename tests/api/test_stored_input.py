@@ -4,11 +4,14 @@ nothing stored; and the errors of a request name fields of *its* body."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
 from db.engine import Database
 from db.repository.cmps import METADATA_MAX_DEPTH
+from server.learning.robots import load_robot
+from server.learning.workspace import START_TOLERANCE_M
 from tests.utils import cmp_create_body, demonstration_body, table_snapshot
 
 CMPS = "/api/v1/cmps"
@@ -112,21 +115,21 @@ def test_head_answers_every_get_route_without_a_body(api: TestClient, path: str)
     assert api.head("/api/v1/generalize").status_code == 405  # POST only: still refused
 
 
-def test_a_movement_that_starts_away_from_home_is_not_learned(
+def test_a_movement_that_starts_away_from_home_is_learned_from_there(
     api: TestClient, database: Database
 ) -> None:
-    """Every execution starts at home: a demonstration 2 cm away ran 15 executions and
-    stopped at 8.6 mm. The learn job is refused, naming the gap; within 2 mm it is queued."""
+    """Every execution started at home: a demonstration 2 cm away ran 15 executions and
+    stopped at 8.6 mm, so its learn job was refused. It now starts at rest at the IK posture
+    of its start, stored with the CMP, and the learn job is queued."""
     home = [0.1596, -0.1387, -0.2062]  # coman_arm's, to 0.1 mm
     away = cmp_create_body(demonstration=demonstration_body(start_m=[home[0] + 0.02, *home[1:]]))
-    cmp_id = api.post(CMPS, json=away).json()["id"]
-    before = table_snapshot(database.engine)
-    detail = _refused(api.post(JOBS, json={"type": "learn", "cmp_id": cmp_id}), "cmp_id")
-    assert "starts 20.0 mm from coman_arm's home" in detail
-    assert table_snapshot(database.engine) == before
-    near = cmp_create_body(demonstration=demonstration_body(start_m=[home[0] + 0.001, *home[1:]]))
-    near_id = api.post(CMPS, json=near).json()["id"]
-    queued = api.post(JOBS, json={"type": "learn", "cmp_id": near_id, "max_iterations": 1})
+    created = api.post(CMPS, json=away).json()
+    robot = load_robot("coman_arm")
+    start = np.array(created["start_qpos"])
+    assert not np.array_equal(start, robot.home_qpos)
+    reached = robot.ee_position_m(start) - np.array(created["dmp"]["y0"])
+    assert np.linalg.norm(reached) < START_TOLERANCE_M  # 0.1 mm
+    queued = api.post(JOBS, json={"type": "learn", "cmp_id": created["id"], "max_iterations": 1})
     assert queued.status_code == 202, queued.text
 
 

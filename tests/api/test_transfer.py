@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 from fastapi.testclient import TestClient
@@ -12,8 +13,9 @@ from db.engine import Database
 from db.models import CmpStatus
 from db.repository import cmp_queries as queries
 from db.repository import cmps as repo
+from server.learning.robots import load_robot
 from server.learning.tp import TorquePrimitive
-from tests.utils import cmp_create_body
+from tests.utils import cmp_create_body, demonstration_body
 
 CMPS = "/api/v1/cmps"
 
@@ -71,6 +73,29 @@ def test_export_import_round_trip_is_exact(api: TestClient, database: Database) 
     assert {key for key in document if document[key] != again[key]} == {"provenance"}
     assert _floats(again) == _floats(document)  # bit for bit, -0.0 and 5e-324 included
     assert again["metadata"] == {"note": "ü ✓", "n": [1, 2]}
+
+
+def test_an_import_without_a_start_posture_gets_one(api: TestClient, database: Database) -> None:
+    """start_qpos is optional on import (files written before it existed): computed from the
+    DMP's start, the posture POST /cmps stores; one that misses the start is refused."""
+    start = load_robot("coman_arm").home_ee_position_m() + np.array([0.03, 0.0, 0.0])
+    body = cmp_create_body(demonstration=demonstration_body(start_m=start))
+    created = api.post(CMPS, json=body).json()
+    document = api.get(f"{CMPS}/{created['id']}/export").json()
+    assert document["start_qpos"] == created["start_qpos"] is not None
+    without = {key: value for key, value in document.items() if key != "start_qpos"}
+    imported = api.post(f"{CMPS}/import", json=without)
+    assert imported.status_code == 201, imported.text
+    assert imported.json()["start_qpos"] == created["start_qpos"]  # deterministic IK
+    assert api.post(f"{CMPS}/import", json={**document, "start_qpos": None}).status_code == 201
+    home = load_robot("coman_arm").home_qpos.tolist()  # 3 cm from this movement's start
+    response = api.post(f"{CMPS}/import", json={**document, "start_qpos": home})
+    assert response.status_code == 422
+    error = response.json()["errors"][0]
+    assert error["field"] == "start_qpos"
+    gap = re.search(r"puts the end effector (\d+\.\d+) mm from the DMP's start y0", error["detail"])
+    assert gap is not None and abs(float(gap.group(1)) - 30.0) < 0.05  # mm (measured 30.01)
+    assert api.get(CMPS).json()["count"] == 3
 
 
 def test_import_refuses_what_the_robot_cannot_use(api: TestClient, database: Database) -> None:

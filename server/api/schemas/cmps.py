@@ -90,7 +90,8 @@ class CmpCreate(BaseModel):
                     "query_space": "goal_offset",
                     "demonstration": {
                         "times": [0.0, 0.25, 0.5, 0.75, 1.0],
-                        # from coman_arm's home end effector (a learn job starts there)
+                        # from coman_arm's home end effector (every execution starts at
+                        # rest at the inverse-kinematics posture of the start)
                         "positions": [
                             [0.1596, -0.1387, -0.2062],
                             [0.1696, -0.1387, -0.2062],
