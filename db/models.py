@@ -97,8 +97,8 @@ class CmpRecord(Base):
     )
     #: The posture every execution of the CMP starts from, at rest: the IK posture of the
     #: DMP's start y0 (``server.learning.workspace.start_posture``), Shape (nq,) [rad]. None
-    #: on rows from before migration 0009 (and a generalized estimate whose start the arm
-    #: cannot reach): computed from y0 when a job runs.
+    #: on rows from before migration 0009, and on a generalized estimate or an import whose
+    #: start the arm cannot reach: a job computes it from y0 (and refuses what it cannot run).
     start_qpos: Mapped[list[float] | None] = mapped_column(NULLABLE_JSON)
     #: Free user metadata (JSON object). The attribute avoids SQLAlchemy's ``metadata``.
     meta: Mapped[dict[str, Any]] = mapped_column("metadata", default=dict)

@@ -165,14 +165,22 @@ def free_port() -> int:
 
 
 def learn_into_provider(
-    provider, job_id: str, *, robot_name="coman_arm", iterations=6, offset_m=(0.0, 0.14, 0.0)
+    provider,
+    job_id: str,
+    *,
+    robot_name="coman_arm",
+    iterations=6,
+    offset_m=(0.0, 0.14, 0.0),
+    start_m=(0.0, 0.0, 0.0),
 ):
-    """Run a real short learning job (one reach by ``offset_m``, exact engine) and feed every
-    iteration to ``provider`` (an InMemoryProvider) as the jobs layer would.
+    """Run a real short learning job (one reach by ``offset_m`` from ``start_m`` away from
+    home, exact engine, from the IK posture of its start) and feed every iteration to
+    ``provider`` (an InMemoryProvider) as the jobs layer would.
 
     The default reach is sideways: coman_arm's forearm lies along +x, so a +x reach runs
     inside the forearm, hidden from a camera. Returns the LearningResult."""
-    from server.learning.demos import reach_dmp
+    from server.learning.demos import min_jerk_demo
+    from server.learning.dmp import Dmp
     from server.learning.learner import LearningConfig, learn
     from server.learning.robots import load_robot
     from server.learning.sim.factory import make_engine
@@ -180,7 +188,9 @@ def learn_into_provider(
     from web_viewer.provider import IterationFrame, JobSummary
 
     robot = load_robot(robot_name)
-    plans = plans_for(robot, [reach_dmp(robot, offset_m)])
+    start = robot.home_ee_position_m() + np.asarray(start_m, dtype=float)
+    dmp = Dmp.fit(*min_jerk_demo(start, start + np.asarray(offset_m, dtype=float), 1.0))
+    plans = plans_for(robot, [dmp], from_start=True)
     config = LearningConfig(max_iterations=iterations)
     provider.add(JobSummary(job_id, robot_name, "running", 0))
 

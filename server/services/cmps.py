@@ -18,7 +18,7 @@ from server.learning.errors import InvalidInputError
 from server.learning.kinematics import ReachFailure
 from server.learning.robots import Robot
 from server.learning.validation import finite_array
-from server.learning.workspace import START_TOLERANCE_M, check_movement
+from server.learning.workspace import START_TOLERANCE_M, check_movement, start_posture
 
 
 def reachable_start_qpos(
@@ -52,13 +52,15 @@ def unreachable_demonstration(
     )
 
 
-def checked_start_qpos(robot: Robot, dmp: Dmp, start_qpos: ArrayLike | None) -> list[float]:
+def imported_start_qpos(robot: Robot, dmp: Dmp, start_qpos: ArrayLike | None) -> list[float] | None:
     """An imported CMP's start posture: the one given (Shape (nq,), inside the joint ranges,
-    its end effector within START_TOLERANCE_M of the DMP's y0), else the computed one. A
-    movement the arm cannot run from there is refused as at creation (InvalidInputError
-    naming ``dmp``)."""
+    its end effector within START_TOLERANCE_M of the DMP's y0; else InvalidInputError naming
+    ``start_qpos``), else the IK posture of y0, or None where the arm cannot reach it. An
+    import stores what it is given, as before start postures: a job refuses the movement
+    the arm cannot run, naming the sample that fails."""
     if start_qpos is None:
-        return reachable_start_qpos(robot, dmp, field="dmp")
+        start = start_posture(robot, dmp.y0)
+        return [float(q) for q in start.qpos] if start.reached else None
     q = finite_array("start_qpos", start_qpos, (robot.model.nq,))
     lo, hi = robot.model.jnt_range.T
     limited = robot.model.jnt_limited.astype(bool)
@@ -71,7 +73,4 @@ def checked_start_qpos(robot: Robot, dmp: Dmp, start_qpos: ArrayLike | None) -> 
             f"puts the end effector {gap_m * 1e3:.2f} mm from the DMP's start y0; a start "
             f"posture reaches it within {START_TOLERANCE_M * 1e3:g} mm",
         )
-    failure = check_movement(robot, dmp, q_start=q).failure
-    if failure is not None:
-        raise InvalidInputError("dmp", unreachable_demonstration(robot, failure))
     return [float(v) for v in q]

@@ -96,6 +96,15 @@ def test_an_import_without_a_start_posture_gets_one(api: TestClient, database: D
     gap = re.search(r"puts the end effector (\d+\.\d+) mm from the DMP's start y0", error["detail"])
     assert gap is not None and abs(float(gap.group(1)) - 30.0) < 0.05  # mm (measured 30.01)
     assert api.get(CMPS).json()["count"] == 3
+    # A start the arm cannot reach is stored as it was exported, without a start posture;
+    # a job on it is refused, naming its first sample and why.
+    far = {**without, "dmp": {**document["dmp"], "y0": [1.2, 0.0, 0.0]}}
+    imported = api.post(f"{CMPS}/import", json=far)
+    assert imported.status_code == 201, imported.text
+    assert imported.json()["start_qpos"] is None
+    job = api.post("/api/v1/jobs", json={"type": "learn", "cmp_id": imported.json()["id"]})
+    assert job.status_code == 422 and job.json()["errors"][0]["field"] == "cmp_id"
+    assert "start posture: sample 0 (t = 0.000 s) at (1.2000, 0.0000, 0.0000) m" in job.text
 
 
 def test_import_refuses_what_the_robot_cannot_use(api: TestClient, database: Database) -> None:

@@ -171,3 +171,16 @@ def test_a_reach_from_5_cm_off_home_is_learned(robot, start_offset_m) -> None:
     assert result.final.mean_error_m < 1e-3  # m: e_c, with the TP fixed
     assert result.trace[0].mean_error_m > 3e-3  # m: the zero TP missed by 4.8-6.1 mm
     assert result.executions <= 5  # measured 3 on both robots (2 learning + the check)
+
+
+def test_a_start_posture_that_does_not_fit_is_named() -> None:
+    robot = load_robot("coman_arm")
+    dmp = reach_dmp(robot, np.array([0.1, 0.0, 0.0]))
+    plan = ExecutionPlan(dmp, robot.timestep_s, q0_rad=np.zeros(7))
+    with make_engine(robot) as engine, pytest.raises(ValueError, match=r"plan\.q0_rad"):
+        engine.execute([plan], [plan.zero_tp(robot.dof)])
+    with pytest.raises(ValueError, match="q0_rad: contains NaN"):
+        ExecutionPlan(dmp, robot.timestep_s, q0_rad=np.full(4, np.nan))
+    far = _reach_from(robot, (1.0, 0.0, 0.0), (0.1, 0.0, 0.0))
+    with pytest.raises(ValueError, match=r"dmps\.1: the start cannot be reached: sample 0"):
+        plans_for(robot, [dmp, far], from_start=True)

@@ -73,6 +73,26 @@ def test_picking_an_iteration_stops_following_and_draws_it_blue(view, learned):
     assert view.controls.iteration.value == result.trace[-1].index
 
 
+def test_a_job_that_starts_away_from_home_is_shown_from_its_start_posture():
+    """The view replays each execution's recorded postures: a movement that starts 5 cm
+    from home is drawn from its IK start posture at t = 0, not from home."""
+    provider = InMemoryProvider()
+    result = learn_into_provider(provider, "away", iterations=3, start_m=(0.0, -0.05, 0.0))
+    live = LiveView(provider, port=free_port())
+    try:
+        live.poll_once()
+        playback = live.playback
+        assert playback is not None
+        robot = load_robot("coman_arm")
+        first = playback.pose_at(playback.started)
+        np.testing.assert_array_equal(first, result.trace[-1].qpos[0])
+        start = robot.home_ee_position_m() + np.array([0.0, -0.05, 0.0])
+        assert np.linalg.norm(robot.ee_position_m(first) - start) < 2e-4  # m: y0 of the fit
+        assert np.abs(first - robot.home_qpos).max() > 0.1  # rad: not home
+    finally:
+        live.server.stop()
+
+
 def test_robot_view_poses_bodies_as_mujoco_kinematics():
     robot = load_robot("coman_arm")
     model = robot.model

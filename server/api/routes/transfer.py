@@ -18,7 +18,7 @@ from server.api.schemas.transfer import CmpExport
 from server.jobs.gains import check_gains_record
 from server.learning.cmp import Cmp
 from server.learning.tp import check_within_limits
-from server.services.cmps import checked_start_qpos
+from server.services.cmps import imported_start_qpos
 
 #: An imported TP may ask up to this multiple of a motor's limit (learning stops at 1.5x).
 IMPORT_TP_LIMIT_FACTOR = 10.0
@@ -36,7 +36,8 @@ def import_cmp(
     body: CmpExport, session: SessionDep, catalog: CatalogDep, response: Response
 ) -> CmpPublic:
     """Store an exported CMP as a new one (new id, version 1, provenance ``imported``); its
-    ``start_qpos`` is checked when given, computed from the DMP's start when not."""
+    ``start_qpos`` is checked when given, computed from the DMP's start when not (none when
+    the arm cannot reach that start: a job then refuses the CMP, saying why)."""
     robot = catalog.describe(body.robot)
     document = body.model_dump(include={"dmp", "tp", "metadata"})
     document["c"] = body.query
@@ -48,7 +49,7 @@ def import_cmp(
     if body.gains is not None:
         check_gains_record(body.gains)
     model = catalog.registry.load_robot(robot.name)
-    start_qpos = checked_start_qpos(model, cmp.dmp, body.start_qpos)
+    start_qpos = imported_start_qpos(model, cmp.dmp, body.start_qpos)
     ensure_robot(session, name=robot.name, dof=robot.dof, joint_names=robot.joint_names)
     record = repo.create_cmp(
         session,

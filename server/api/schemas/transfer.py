@@ -9,7 +9,8 @@ Version 1, one JSON object::
      "start_qpos": [float, ...] | null}
 
 ``start_qpos`` (added within version 1, optional on import): the posture the CMP's
-executions start from [rad]; computed from the DMP's start y0 when absent or null.
+executions start from [rad]; computed from the DMP's start y0 when absent or null (null
+when the arm cannot reach y0). One given must reach y0 within 0.1 mm.
 
 Floats are written as the shortest decimal that reads back to the same float64, so
 export -> import -> export reproduces every number bit for bit. An imported CMP gets a new
