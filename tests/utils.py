@@ -165,14 +165,22 @@ def free_port() -> int:
 
 
 def learn_into_provider(
-    provider, job_id: str, *, robot_name="coman_arm", iterations=6, offset_m=(0.0, 0.14, 0.0)
+    provider,
+    job_id: str,
+    *,
+    robot_name="coman_arm",
+    iterations=6,
+    offset_m=(0.0, 0.14, 0.0),
+    start_m=(0.0, 0.0, 0.0),
 ):
-    """Run a real short learning job (one reach by ``offset_m``, exact engine) and feed every
-    iteration to ``provider`` (an InMemoryProvider) as the jobs layer would.
+    """Run a real short learning job (one reach by ``offset_m`` from ``start_m`` away from
+    home, exact engine, from the IK posture of its start) and feed every iteration to
+    ``provider`` (an InMemoryProvider) as the jobs layer would.
 
     The default reach is sideways: coman_arm's forearm lies along +x, so a +x reach runs
     inside the forearm, hidden from a camera. Returns the LearningResult."""
-    from server.learning.demos import reach_dmp
+    from server.learning.demos import min_jerk_demo
+    from server.learning.dmp import Dmp
     from server.learning.learner import LearningConfig, learn
     from server.learning.robots import load_robot
     from server.learning.sim.factory import make_engine
@@ -180,7 +188,9 @@ def learn_into_provider(
     from web_viewer.provider import IterationFrame, JobSummary
 
     robot = load_robot(robot_name)
-    plans = plans_for(robot, [reach_dmp(robot, offset_m)])
+    start = robot.home_ee_position_m() + np.asarray(start_m, dtype=float)
+    dmp = Dmp.fit(*min_jerk_demo(start, start + np.asarray(offset_m, dtype=float), 1.0))
+    plans = plans_for(robot, [dmp], from_start=True)
     config = LearningConfig(max_iterations=iterations)
     provider.add(JobSummary(job_id, robot_name, "running", 0))
 
@@ -250,3 +260,44 @@ def keyed_database(url: str, roles) -> dict:
             }
     finally:
         database.close()
+
+
+def hand_written_loop(robot, plan, gains_eq13, w0: np.ndarray, *, lam, p0, q_rest=None):
+    """Eq. 7 and eq. 10-13 written out here, independently of the engine: plain MjData,
+    mj_jacSite, the per-sample RecursiveRegression.update, from rest at the plan's start
+    posture (home when it has none); the posture spring of eq. 7 pulls toward ``q_rest``
+    (default: that start posture). Returns (positions, weights, postures)."""
+    import mujoco
+
+    from server.learning.rls import RecursiveRegression
+    from server.learning.sim.factory import make_engine
+
+    engine = make_engine(robot)
+    model, law = engine.plant.model, engine.plant.law
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    q0 = robot.home_qpos if plan.q0_rad is None else plan.q0_rad
+    data.qpos[:] = q0
+    mujoco.mj_forward(model, data)
+    q_rest = q0 if q_rest is None else q_rest
+    site = engine.plant.ee_site_id
+    regression = RecursiveRegression(w0, P0=p0, lam=lam)
+    jac = np.zeros((3, model.nv))
+    positions = np.empty((plan.n_steps, 3))
+    postures = np.empty((plan.n_steps, model.nq))
+    for k in range(plan.n_steps):
+        mujoco.mj_kinematics(model, data)  # mj_step left the kinematics of step k - 1
+        mujoco.mj_comPos(model, data)
+        mujoco.mj_jacSite(model, data, jac, None, site)
+        p = data.site_xpos[site].copy()
+        e = plan.p_d_m[k] - p
+        e_dot = plan.p_dot_d_m_s[k] - jac @ data.qvel
+        tau_f = plan.psi_normalized[k] @ regression.w.T  # eq. 8 with w(k)
+        q, q_dot = data.qpos[None], data.qvel[None]
+        tau = law.torque(jac[None], e[None], e_dot[None], q, q_dot, tau_f[None], q_rest_rad=q_rest)
+        eps = jac.T @ (gains_eq13.alpha_t * e + gains_eq13.beta_t * e_dot)  # eq. 13
+        positions[k], postures[k] = p, data.qpos
+        data.ctrl[:] = tau
+        mujoco.mj_step(model, data)
+        regression.update(plan.psi[k], eps)  # eq. 10-11 after step k: w(k+1)
+    return positions, regression.w, postures

@@ -63,12 +63,13 @@ def create_cmp(
     body: CmpCreate, session: SessionDep, catalog: CatalogDep, response: Response
 ) -> CmpPublic:
     """Fit one DMP (eq. 2-6) to the demonstration(s) and store an untrained CMP (no TP yet)
-    with its fit report."""
+    with its fit report and its start posture (the IK posture of the DMP's start); 422
+    naming the demonstration(s) when the arm cannot reach its start or follow its path."""
     robot = catalog.describe(body.robot)
     field, demonstrations = body.recordings()
     record = cmps_service.create_cmp(
         session,
-        robot,
+        catalog.registry.load_robot(robot.name),
         name=body.name,
         query=body.query,
         query_space=body.query_space,

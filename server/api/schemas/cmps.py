@@ -24,6 +24,16 @@ QuerySpace = Annotated[
     ),
 ]
 Position = Annotated[list[float], Field(min_length=3, max_length=3, description="x, y, z [m]")]
+StartQpos = Annotated[
+    Vector | None,
+    Field(
+        max_length=64,
+        description="The posture every execution starts from, at rest [rad], one value per "
+        "joint: the inverse kinematics of the DMP's start (joint limits kept, redundant "
+        "joints resolved toward home). Null on CMPs stored before it existed: computed when "
+        "a job runs.",
+    ),
+]
 #: Longest demonstration accepted [samples].
 MAX_SAMPLES = 100_000
 #: Most samples of all the demonstrations of one CMP together. The fit is one least-squares
@@ -148,7 +158,8 @@ class CmpCreate(BaseModel):
                     "query_space": "goal_offset",
                     "demonstration": {
                         "times": [0.0, 0.25, 0.5, 0.75, 1.0],
-                        # from coman_arm's home end effector (a learn job starts there)
+                        # from coman_arm's home end effector (every execution starts at
+                        # rest at the inverse-kinematics posture of the start)
                         "positions": [
                             [0.1596, -0.1387, -0.2062],
                             [0.1696, -0.1387, -0.2062],
@@ -258,6 +269,7 @@ class CmpPublic(BaseModel):
     e_p: float | None = Field(description="last verified summed tracking error (eq. 14) [m]")
     mean_error_m: float | None
     source_job_id: int | None
+    start_qpos: StartQpos
     metadata: dict[str, object]
     created_at: datetime
     updated_at: datetime

@@ -6,7 +6,12 @@ Version 1, one JSON object::
      "query": [float, ...], "dmp": {Dmp.to_dict()}, "fit": {FitReport.to_dict()} | null,
      "tp": {TorquePrimitive.to_dict()} | null,
      "gains": {str: float} | null, "e_p": float | null, "mean_error_m": float | null,
-     "status": "untrained" | "learned", "provenance": str, "metadata": {...}}
+     "status": "untrained" | "learned", "provenance": str, "metadata": {...},
+     "start_qpos": [float, ...] | null}
+
+``start_qpos`` (added within version 1, optional on import): the posture the CMP's
+executions start from [rad]; computed from the DMP's start y0 when absent or null (null
+when the arm cannot reach y0). One given must reach y0 within 0.1 mm.
 
 Floats are written as the shortest decimal that reads back to the same float64, so
 export -> import -> export reproduces every number bit for bit. An imported CMP gets a new
@@ -27,6 +32,7 @@ from server.api.schemas.cmps import (
     FitModel,
     ProvenanceName,
     QuerySpace,
+    StartQpos,
     TpModel,
 )
 from server.api.schemas.common import STRICT_INPUT, Metadata, Vector
@@ -53,3 +59,4 @@ class CmpExport(BaseModel):
         "imported", description="where the exported CMP came from (informational on import)"
     )
     metadata: Metadata = Field(default_factory=dict)
+    start_qpos: StartQpos = None
