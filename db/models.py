@@ -17,6 +17,7 @@ from sqlalchemy import (
     Double,
     ForeignKey,
     Index,
+    LargeBinary,
     String,
     Text,
     UniqueConstraint,
@@ -26,7 +27,7 @@ from sqlalchemy.orm import Mapped, mapped_column
 from db.base import Base, utcnow
 
 # The vocabularies live in db.vocabulary; importing them from here keeps working.
-from db.vocabulary import CmpStatus, JobStatus, Provenance, Role
+from db.vocabulary import CmpStatus, JobStatus, Provenance, RobotSource, Role
 
 #: Python None is SQL NULL (not the JSON text 'null'), so "IS NULL" means "no TP".
 NULLABLE_JSON = JSON(none_as_null=True)
@@ -38,14 +39,26 @@ def _one_of(column: str, enum: type[StrEnum]) -> CheckConstraint:
 
 
 class RobotRecord(Base):
-    """A robot model some CMP refers to, seeded from the robot registry on first use."""
+    """A robot: a built-in arm (seeded from the robot registry) or one a user registered,
+    whose model's bytes live here (migration 0011) so every worker loads the same model."""
 
     __tablename__ = "robots"
+    __table_args__ = (_one_of("source", RobotSource),)
 
     name: Mapped[str] = mapped_column(String(64), primary_key=True)
     dof: Mapped[int]
     joint_names: Mapped[list[str]]
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    #: "built-in" (the code's own model), "mjcf" or "menagerie" (registered by a user).
+    source: Mapped[str] = mapped_column(
+        String(16), default=RobotSource.BUILT_IN.value, server_default=RobotSource.BUILT_IN.value
+    )
+    #: sha256 of the model's files (``ModelBundle.sha256``); None for a row seeded before it.
+    model_sha256: Mapped[str | None] = mapped_column(String(64))
+    #: ``ModelBundle.to_zip()``: the MJCF and its assets. Loaded only when asked for.
+    model_zip: Mapped[bytes | None] = mapped_column(LargeBinary, deferred=True)
+    #: ``RobotDefinition.to_dict()``: conversion, gains, learning rates, the rule's inputs.
+    definition: Mapped[dict[str, Any] | None] = mapped_column(NULLABLE_JSON)
 
 
 class CmpRecord(Base):
@@ -212,5 +225,6 @@ __all__ = [
     "JobStatus",
     "Provenance",
     "RobotRecord",
+    "RobotSource",
     "Role",
 ]

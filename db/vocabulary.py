@@ -1,5 +1,5 @@
 """The closed vocabularies: a CMP's status and provenance, a job's status, how a query of an
-expand job ended, an API key's role.
+expand job ended, where a robot's model comes from, an API key's role.
 
 The one place they are spelled. The tables' CHECK constraints (``db.models``), the
 repository, the runners, the API's request and response types (so the OpenAPI enums and
@@ -52,6 +52,15 @@ class ExpandOutcome(StrEnum):
     FAILED = "failed"
 
 
+class RobotSource(StrEnum):
+    """Where a robot's model comes from (``robots.source``): this version's code, or a user's
+    registration of an MJCF file or a MuJoCo Menagerie model."""
+
+    BUILT_IN = "built-in"
+    MJCF = "mjcf"
+    MENAGERIE = "menagerie"
+
+
 class Role(StrEnum):
     """What an API key may do; each role includes the ones before it."""
 
@@ -66,6 +75,7 @@ JobStatusName = Literal[
     "queued", "running", "succeeded", "partial", "failed", "cancelled", "interrupted"
 ]
 ExpandOutcomeName = Literal["stored_generalized", "learned", "failed"]
+RobotSourceName = Literal["built-in", "mjcf", "menagerie"]
 RoleName = Literal["reader", "writer", "admin"]
 
 #: A job that may still add iterations; every other status is finished.
@@ -87,6 +97,7 @@ for _literal, _enum in (
     (ProvenanceName, Provenance),
     (JobStatusName, JobStatus),
     (ExpandOutcomeName, ExpandOutcome),
+    (RobotSourceName, RobotSource),
     (RoleName, Role),
 ):
     _spelled_alike(_literal, _enum)

@@ -32,6 +32,8 @@ class Settings(BaseSettings):
     viewer_upstream: str | None = None
     #: Largest accepted request body [bytes].
     max_body_bytes: int = 8 * 1024 * 1024
+    #: Largest body of POST /api/v1/robots [bytes]: a robot's zip, base64 (4/3 of it).
+    max_model_bytes: int = 96 * 1024 * 1024
     #: Who runs jobs: "embedded" (worker processes beside the API, the default),
     #: "procrastinate" (team mode: `cmpdb worker` processes on a PostgreSQL queue), or
     #: "none" (jobs stay queued; for tests and read-only replicas).

@@ -61,11 +61,13 @@ class LiveView:
         port: int = 8080,
         poll_hz: float = 5.0,
         pose_hz: float = 40.0,
-        robot_loader: Callable[[str], Robot] = load_robot,
+        robot_loader: Callable[[str], Robot] | None = None,
     ) -> None:
         self.provider = provider
         self.poll_hz, self.pose_hz = poll_hz, pose_hz
-        self._robot_loader = robot_loader
+        # The provider's robots when it has its own (a database's registered ones too)
+        own: Callable[[str], Robot] = getattr(provider, "load_robot", load_robot)
+        self._robot_loader = robot_loader or own
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.scene.set_up_direction("+z")  # MuJoCo's world is z-up
         self.host = host

@@ -15,7 +15,9 @@ from db.engine import Database
 from db.iteration import IterationTrajectory
 from db.models import JobIterationRecord
 from db.repository.jobs import iteration_counts, list_iterations, list_jobs
+from db.robot_models import DatabaseRobots
 from server.learning.errors import CmpError
+from server.learning.robots import Robot
 from web_viewer.provider import IterationFrame, JobSummary
 
 log = logging.getLogger(__name__)
@@ -61,6 +63,12 @@ class DatabaseViewerProvider:
         self.database = database
         self.max_jobs = max_jobs
         self._skipped: set[tuple[str, int]] = set()
+        self._robots = DatabaseRobots(database)
+
+    def load_robot(self, name: str) -> Robot:
+        """The robot a job names: built in, or registered in the database (its meshes come
+        from the stored zip: the view draws the arm's own model)."""
+        return self._robots.load_robot(name)
 
     def jobs(self) -> list[JobSummary]:
         with self.database.read() as session:

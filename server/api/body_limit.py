@@ -21,17 +21,30 @@ from server.api.schemas.common import ProblemType
 
 
 class BodyLimitMiddleware:
-    def __init__(self, app: ASGIApp, *, max_body_bytes: int) -> None:
+    """``max_body_bytes`` for every request; ``larger``: (method, path) -> its own limit
+    (POST /api/v1/robots carries a robot's meshes)."""
+
+    def __init__(
+        self,
+        app: ASGIApp,
+        *,
+        max_body_bytes: int,
+        larger: dict[tuple[str, str], int] | None = None,
+    ) -> None:
         self.app = app
         self.max_body_bytes = max_body_bytes
+        self.larger = dict(larger or {})
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
+        limit = self.larger.get(
+            (scope.get("method", ""), scope.get("path", "")), self.max_body_bytes
+        )
         declared = _content_length(scope)
-        if declared is not None and declared > self.max_body_bytes:
-            await _send_413(scope, send, self.max_body_bytes)
+        if declared is not None and declared > limit:
+            await _send_413(scope, send, limit)
             return
         received = 0
 
@@ -40,10 +53,10 @@ class BodyLimitMiddleware:
             message = await receive()
             if message["type"] == "http.request":
                 received += len(message.get("body", b""))
-                if received > self.max_body_bytes:
+                if received > limit:
                     # Raised inside the route's body parsing: FastAPI re-raises HTTPException
                     # and the problem handlers turn it into a 413.
-                    raise HTTPException(413, _detail(self.max_body_bytes))
+                    raise HTTPException(413, _detail(limit))
             return message
 
         await self.app(scope, limited_receive, send)
@@ -60,7 +73,7 @@ def _content_length(scope: Scope) -> int | None:
 
 
 def _detail(limit: int) -> str:
-    return f"request body larger than {limit} bytes (Settings.max_body_bytes)"
+    return f"request body larger than {limit} bytes (Settings.max_body_bytes, max_model_bytes)"
 
 
 async def _send_413(scope: Scope, send: Send, limit: int) -> None:

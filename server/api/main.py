@@ -43,6 +43,13 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     # The service upgrades the schema at start (`cmpdb db upgrade` does it explicitly).
     await run_in_threadpool(upgrade, database.engine)
     await run_in_threadpool(check_access, app.state.settings, database)
+    # The built-in arms' model bytes and hash, stored as a user's robot's are (imported
+    # here: MuJoCo loads with it).
+    from db.robot_models import seed_built_in_models
+
+    seeded = await run_in_threadpool(seed_built_in_models, database)
+    if seeded:
+        log.info("built-in robot models stored: %s", ", ".join(seeded))
     runner: JobRunner = app.state.runner
     interrupted = await run_in_threadpool(runner.start, database)
     if interrupted:
@@ -98,7 +105,7 @@ def create_app(
     )
     app.state.settings = settings
     app.state.db = Database.connect(settings.database_url)
-    app.state.robots = RobotCatalog(robot_registry)
+    app.state.robots = RobotCatalog(robot_registry, app.state.db)
     app.state.cmp_cache = PublicJsonCache()
     app.state.runner = make_runner(settings)
     app.state.gpr_cache = GprCache()  # fitted GPR models per (robot, query space, version)
@@ -108,7 +115,11 @@ def create_app(
     app.state.keys = KeyStore(app.state.db, always_required=not is_loopback(settings.host))
     install_problem_handlers(app)
     app.add_middleware(HeadAsGetMiddleware)  # innermost: auth and routes see a GET
-    app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
+    app.add_middleware(
+        BodyLimitMiddleware,
+        max_body_bytes=settings.max_body_bytes,
+        larger={("POST", "/api/v1/robots"): settings.max_model_bytes},
+    )
     if settings.cors_origins:
         app.add_middleware(
             CORSMiddleware,

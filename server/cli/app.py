@@ -17,6 +17,7 @@ with needs("server", "the cmpdb command"):
 
 from server.cli import learn
 from server.cli.local import audit, db, keys, reproduce, serve, viewer, worker
+from server.cli.local import robots as local_robots
 from server.cli.remote import cmps, expand, generalize, jobs, robots
 from server.cli.root import last_resort, root
 
@@ -28,7 +29,6 @@ COMMANDS: dict[str, Command] = {
     "worker": worker.worker,
     "viewer": viewer.viewer,
     "learn": learn.learn,  # here, or with --cmp as a job of a service
-    "robots": robots.robots,
     "generalize": generalize.generalize,
     "expand": expand.expand,
 }
@@ -47,6 +47,10 @@ GROUPS: dict[str, tuple[str, dict[str, Command]]] = {
             "hammer": reproduce.reproduce_hammer,
             "all": reproduce.reproduce_all,
         },
+    ),
+    "robots": (
+        "The robots of a service (`cmpdb robots`), and registering one (`add`).",
+        {"add": local_robots.add},
     ),
     "keys": (
         "API keys (team mode): create, list, revoke.",
@@ -73,6 +77,8 @@ GROUPS: dict[str, tuple[str, dict[str, Command]]] = {
         },
     ),
 }
+#: Groups that do something themselves when given no command: ``cmpdb robots`` lists.
+GROUP_CALLBACKS: dict[str, Command] = {"robots": robots.robots}
 
 
 def build() -> typer.Typer:
@@ -81,7 +87,9 @@ def build() -> typer.Typer:
     app.callback()(root)
     _register(app, COMMANDS)
     for name, (help_text, commands) in GROUPS.items():
-        group = typer.Typer(help=help_text)
+        group = typer.Typer(help=help_text, invoke_without_command=name in GROUP_CALLBACKS)
+        if name in GROUP_CALLBACKS:
+            group.callback()(last_resort(GROUP_CALLBACKS[name]))
         _register(group, commands)
         app.add_typer(group, name=name)
     return app

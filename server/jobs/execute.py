@@ -17,10 +17,11 @@ from db.repository.cmp_queries import get_cmp
 from db.repository.cmps import cmp_value, create_cmp, set_learned_state
 from db.repository.jobs import add_query_result, claim_job, finish_job, get_job
 from db.repository.robots import ensure_robot
+from db.robot_models import DatabaseRobots
 from db.vocabulary import ExpandOutcome
 from server import logs
 from server.jobs.gains import gains_record
-from server.jobs.gpr_examples import learned_examples, regressing_with
+from server.jobs.gpr_examples import learned_examples, regressing_with, select_examples
 from server.jobs.learning_options import DEFAULT_MEAN_ERROR_M, DEFAULT_PRESET, JobLearningOptions
 from server.jobs.progress import JobCancelledError, Progress
 from server.jobs.rounds import (
@@ -38,7 +39,7 @@ from server.learning.gpr.model import GprModel
 from server.learning.gpr.space import QuerySpace, payload_kg, space_for
 from server.learning.learner import IterationLog, LearningConfig, learn
 from server.learning.params import LearningParams, learning_params
-from server.learning.robots import Robot, load_robot
+from server.learning.robots import Robot
 from server.learning.sim.engine import PerStepEngine
 from server.learning.sim.factory import make_engine
 from server.learning.sim.plan import ExecutionPlan
@@ -134,7 +135,7 @@ def _learn_job(
         record: CmpRecord = get_cmp(session, cmp_id=cmp_id)
         cmp = cmp_value(record)
         robot_name, space_name = record.robot, record.query_space
-    robot = load_robot(robot_name)
+    robot = DatabaseRobots(db).load_robot(robot_name)  # built in, or the model stored in db
     options = JobLearningOptions.from_params(params)
     learning = job_learning_params(robot, options)
     plan = ExecutionPlan(cmp.dmp, robot.timestep_s, n_basis=cmp.tp.n_basis if cmp.tp else 30)
@@ -190,7 +191,7 @@ def _learn_job(
             cmp_id=cmp_id,
             expected_version=current.version,
             tp=result.tp,
-            gains=gains_record(robot.gains["low"], learning),
+            gains=gains_record(robot.gains["low"], learning, robot.model_sha256),
             e_p=result.final.e_p,
             mean_error_m=result.final.mean_error_m,
             status=CmpStatus.LEARNED,
@@ -209,7 +210,7 @@ def _evaluate_job(
         record: CmpRecord = get_cmp(session, cmp_id=cmp_id)
         cmp = cmp_value(record)
         space = space_for(record.query_space, record.query_dim)
-    robot = load_robot(record.robot)
+    robot = DatabaseRobots(db).load_robot(record.robot)
     learning = job_learning_params(robot, JobLearningOptions.from_params(params))  # its engine
     payload = params.get("payload_kg")  # the request's (the schema bounds it), else the CMP's
     payload = payload_kg(space, cmp.c, cmp.metadata) if payload is None else float(payload)
@@ -236,7 +237,7 @@ def _expand_job(
 ) -> tuple[JobStatus, str | None, list[int] | None]:
     """Rounds of ``batch_size`` queries (1: the paper's sequential expansion), each round
     generalized from the CMPs stored before it and learned side by side (``rounds``)."""
-    robot = load_robot(params["robot"])
+    robot = DatabaseRobots(db).load_robot(params["robot"])
     options = JobLearningOptions.from_params(params)
     learning = job_learning_params(robot, options)
     queries = [np.asarray(q, dtype=float) for q in params["queries"]]
@@ -260,14 +261,22 @@ def _expand_job(
     )
     with EngineByPayload(lambda payload: _engine(robot, learning, payload)) as engine_for:
         for members in members_of:
-            examples = learned_examples(db, robot=robot.name, space=space)
-            snapshot = regressing_with(examples, members[0].plan)
+            selection = select_examples(db, robot=robot.name, space=space)
+            if selection.other_model:
+                log.info(
+                    "job %s: %d learned CMP(s) of %s left out of the GPR: learned on another "
+                    "model than %s", job_id, selection.other_model, robot.name,
+                    robot.model_sha256[:12],
+                )  # fmt: skip
+            snapshot = regressing_with(selection.examples, members[0].plan)
             engine = engine_for(members[0].payload_kg)
             outcomes = run_round(engine, space, members, snapshot, resumed, progress)
             # A round's results are committed together: a resumed job starts at a round.
             with db.transaction() as session:
                 for outcome in outcomes:
-                    _store_outcome(session, job_id, robot, space, learning, outcome)
+                    _store_outcome(
+                        session, job_id, robot, space, learning, outcome, selection.other_model
+                    )
     with db.read() as session:
         job = get_job(session, job_id=job_id)
         ids, results = list(job.result_cmp_ids), list(job.query_results)
@@ -281,13 +290,21 @@ def _store_outcome(
     space: QuerySpace,
     learning: LearningParams,
     outcome: QueryOutcome,
+    other_model: int = 0,
 ) -> None:
-    """The query's result, and its CMP when it has one (the next queries go on either way)."""
+    """The query's result, and its CMP when it has one (the next queries go on either way).
+    ``other_model``: learned CMPs the GPR left out, learned on another model of the robot."""
     query, result = outcome.query, outcome.result
+    excluded = {"excluded_other_model": other_model} if other_model else {}
     if outcome.tp is None:
         log.info("job %s: query %d failed (%s)", job_id, query.index, result.stop_reason)
         reason = result.stop_reason
-        failed = {"outcome": ExpandOutcome.FAILED.value, "cmp_id": None, "reason": reason}
+        failed: dict[str, Any] = {
+            "outcome": ExpandOutcome.FAILED.value,
+            "cmp_id": None,
+            "reason": reason,
+            **excluded,
+        }
         add_query_result(session, job_id=job_id, result=_finite({**outcome.summary(), **failed}))
         return
     # The robot's row may not exist yet: an expand job can be a fresh database's first request.
@@ -305,7 +322,7 @@ def _store_outcome(
         query_space=space.name,
         provenance=outcome.provenance,
         status=CmpStatus.LEARNED,
-        gains=gains_record(robot.gains["low"], learning),
+        gains=gains_record(robot.gains["low"], learning, robot.model_sha256),
         e_p=result.final.e_p,
         mean_error_m=result.final.mean_error_m,
         source_job_id=job_id,
@@ -315,7 +332,7 @@ def _store_outcome(
         if outcome.provenance == Provenance.GENERALIZED
         else ExpandOutcome.LEARNED
     ).value
-    stored = {"outcome": kind, "cmp_id": new.id, "reason": None}
+    stored = {"outcome": kind, "cmp_id": new.id, "reason": None, **excluded}
     add_query_result(session, job_id=job_id, result=_finite({**outcome.summary(), **stored}))
 
 

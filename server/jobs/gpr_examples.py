@@ -1,7 +1,8 @@
 """The database's learned CMPs of one robot and query space, as GPR examples (eq. 15-16).
 
 The one place that decides which rows are examples: learned, in the space, and with a TP
-learned under the robot's current gains on an exact engine (``server.jobs.gains``).
+learned under the robot's current gains on an exact engine, on the robot's current model
+(its ``model_sha256``: ``server.jobs.gains``).
 ``learned_examples`` reads them all (the jobs); ``LearnedSource`` is the same set as the
 ``GprCache``'s ``ExampleSource`` (POST /generalize), read incrementally. A row becomes an
 example in ``db.repository.generalize.learned_example``.
@@ -10,6 +11,7 @@ example in ``db.repository.generalize.learned_example``.
 from __future__ import annotations
 
 from collections.abc import Hashable, Sequence
+from dataclasses import dataclass
 from typing import cast
 
 from sqlalchemy.orm import Session
@@ -17,15 +19,50 @@ from sqlalchemy.orm import Session
 from db.engine import Database
 from db.models import CmpRecord
 from db.repository import generalize as queries
-from server.jobs.gains import compatible
+from db.robot_models import DatabaseRobots, load_in_session
+from server.jobs.gains import compatible, same_model
 from server.learning.cmp import Cmp
 from server.learning.gpr.space import QuerySpace
-from server.learning.robots import ImpedanceGains, load_robot
+from server.learning.robots import ImpedanceGains
 from server.learning.sim.plan import ExecutionPlan
 
 
 class NoExamplesError(LookupError):
     """Learned CMPs exist, but none of them may be generalized under the current gains."""
+
+
+@dataclass(frozen=True)
+class ExampleSelection:
+    """The examples, and how many learned rows were left out for another model's hash."""
+
+    examples: list[Cmp]
+    other_model: int
+
+
+def select_examples(
+    db: Database,
+    *,
+    robot: str,
+    space: QuerySpace,
+    exclude_id: int | None = None,
+    gains: ImpedanceGains | None = None,
+) -> ExampleSelection:
+    """Learned CMPs of ``robot`` in ``space`` whose TPs were learned under ``gains`` (default:
+    the robot's low preset) on an exact engine and on the robot's model
+    (``server.jobs.gains.compatible``)."""
+    arm = DatabaseRobots(db).load_robot(robot)
+    gains = arm.gains["low"] if gains is None else gains
+    sha256 = arm.model_sha256
+    with db.read() as session:
+        rows = queries.learned_cmps(
+            session, robot=robot, query_space=space.name, query_dim=space.n_dims
+        )
+        rows = [row for row in rows if row.id != exclude_id and row.tp]
+        examples = [
+            queries.learned_example(row) for row in rows if compatible(row.gains, gains, sha256)
+        ]
+        other = sum(1 for row in rows if not same_model(row.gains, sha256))
+    return ExampleSelection(examples, other)
 
 
 def learned_examples(
@@ -36,19 +73,10 @@ def learned_examples(
     exclude_id: int | None = None,
     gains: ImpedanceGains | None = None,
 ) -> list[Cmp]:
-    """Learned CMPs of ``robot`` in ``space`` whose TPs were learned under ``gains`` (default:
-    the robot's low preset) on an exact engine (``server.jobs.gains.compatible``)."""
-    if gains is None:
-        gains = load_robot(robot).gains["low"]
-    with db.read() as session:
-        rows = queries.learned_cmps(
-            session, robot=robot, query_space=space.name, query_dim=space.n_dims
-        )
-        return [
-            queries.learned_example(row)
-            for row in rows
-            if row.id != exclude_id and row.tp and compatible(row.gains, gains)
-        ]
+    """``select_examples(...).examples``."""
+    return select_examples(
+        db, robot=robot, space=space, exclude_id=exclude_id, gains=gains
+    ).examples
 
 
 def regressing_with(examples: Sequence[Cmp], plan: ExecutionPlan) -> list[Cmp]:
@@ -87,19 +115,21 @@ class LearnedSource:
         return {key: version for key, version in found.items()}
 
     def load(self, keys: Sequence[Hashable]) -> list[tuple[Hashable, Cmp]]:
-        # Only TPs learned for the robot's current controller (exact eq. 7, same gains).
-        low = load_robot(self._robot).gains["low"]
+        # Only TPs learned for the robot's current controller (exact eq. 7, same gains) and
+        # on its current model.
+        arm = load_in_session(self._session, self._robot)
+        low, sha256 = arm.gains["low"], arm.model_sha256
         wanted = {cast(int, key) for key in keys}  # the ids revisions() gave
         rows = queries.learned_cmps_by_id(
             self._session, robot=self._robot, query_space=self._space, ids=wanted
         )
         order = {key: i for i, key in enumerate(keys)}
         rows.sort(key=lambda row: order[row.id])
-        self.records = [row for row in rows if compatible(row.gains, low)]
+        self.records = [row for row in rows if compatible(row.gains, low, sha256)]
         if not self.records and len(wanted) >= self._count:
             raise NoExamplesError(
                 f"robot {self._robot!r} has no learned CMPs in query space {self._space!r} "
-                "whose TPs were learned on an exact engine with its current gains"
+                "whose TPs were learned on an exact engine with its current gains and model"
             )
         return [
             (record.id, queries.learned_example(record, i)) for i, record in enumerate(self.records)

@@ -22,6 +22,15 @@ def site_jacobian(model: mujoco.MjModel, data: mujoco.MjData, site_id: int) -> F
     return jacp
 
 
+def joint_limits_rad(model: mujoco.MjModel) -> tuple[FloatArray, FloatArray]:
+    """(lower, upper) Shape (njnt,) [rad]: -inf/+inf for an unlimited joint, whose range
+    MuJoCo leaves at [0, 0] (a registered arm's continuous joints, e.g. the Kinova Gen3's)."""
+    limited = np.asarray(model.jnt_limited, dtype=bool)
+    lo = np.where(limited, model.jnt_range[:, 0], -np.inf)
+    hi = np.where(limited, model.jnt_range[:, 1], np.inf)
+    return lo, hi
+
+
 @dataclass(frozen=True)
 class IkResult:
     """``qpos`` Shape (nq,) [rad]; ``error_m`` final position error norm [m]."""
@@ -31,8 +40,9 @@ class IkResult:
     iterations: int
 
     def joint_margins_rad(self, model: mujoco.MjModel) -> FloatArray:
-        """Distance of each joint to its nearer limit. Shape (nq,) [rad] (hinge joints only)."""
-        lo, hi = model.jnt_range[:, 0], model.jnt_range[:, 1]
+        """Distance of each joint to its nearer limit. Shape (nq,) [rad] (hinge joints only;
+        inf for an unlimited one)."""
+        lo, hi = joint_limits_rad(model)
         return np.asarray(np.minimum(self.qpos - lo, hi - self.qpos))
 
 
@@ -57,7 +67,7 @@ def solve_position_ik(
     target = robot.base_to_world(finite_array("p_target_m", p_target_m, (3,)))
     q = np.array(robot.home_qpos if q_init is None else q_init, dtype=np.float64)
     q_rest_arr = np.array(robot.home_qpos if q_rest is None else q_rest, dtype=np.float64)
-    lo, hi = model.jnt_range[:, 0], model.jnt_range[:, 1]
+    lo, hi = joint_limits_rad(model)
     data = mujoco.MjData(model)
     site_id = robot.ee_site_id
     err = np.inf

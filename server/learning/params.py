@@ -105,7 +105,8 @@ def learning_params(
 ) -> LearningParams:
     """The robot's learning settings from ``preset``, with any value given overriding it.
 
-    alpha_t = r K_p of the low preset (r from LEARNING_RATE), beta_t = 0.5 s x alpha_t,
+    alpha_t = r K_p of the low preset (r: the robot's own, a registered arm's by
+    ``robots.gain_rule``, else from LEARNING_RATE), beta_t = 0.5 s x alpha_t,
     P_0 = 1; lambda 0.999 (``default``) or the paper's 0.995 (``paper``). ``beta_t``
     follows an overridden alpha_t.
     """
@@ -114,7 +115,9 @@ def learning_params(
     engine = engine or DEFAULT_ENGINE
     if engine not in ENGINES:
         raise InvalidInputError("engine", f"must be one of {tuple(ENGINES)}, got {engine!r}")
-    rate = LEARNING_RATE[preset].get(robot.arm or robot.name, DEFAULT_LEARNING_RATE)
+    rate = robot.learning_rate.get(preset) or LEARNING_RATE[preset].get(
+        robot.arm or robot.name, DEFAULT_LEARNING_RATE
+    )
     alpha = rate * robot.gains["low"].kp_n_per_m if alpha_t is None else alpha_t
     return LearningParams(
         engine=engine,

@@ -24,6 +24,8 @@ LEAST_ROLE: dict[tuple[str, str], Role | None] = {
     ("GET", "/metrics"): Role.READER,
     ("GET", "/api/v1/robots"): Role.READER,
     ("GET", "/api/v1/robots/{robot}"): Role.READER,
+    ("POST", "/api/v1/robots"): Role.ADMIN,
+    ("DELETE", "/api/v1/robots/{robot}"): Role.ADMIN,
     ("POST", "/api/v1/cmps/import"): Role.WRITER,
     ("GET", "/api/v1/cmps/{cmp_id}/export"): Role.READER,
     ("POST", "/api/v1/cmps"): Role.WRITER,

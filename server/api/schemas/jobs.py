@@ -171,6 +171,11 @@ class QueryResultPublic(BaseModel):
     initial_mean_error_m: float | None = Field(description="[m]; None if not finite")
     final_mean_error_m: float | None = Field(description="[m]; None if not finite")
     reason: str | None = Field(description="Why the query failed.")
+    excluded_other_model: int = Field(
+        default=0,
+        description="Learned CMPs of the robot the GPR left out: learned on another model "
+        "(their gains record's model_sha256 is not the robot's).",
+    )
 
 
 class JobPublic(BaseModel):

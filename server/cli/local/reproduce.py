@@ -22,6 +22,10 @@ EngineOpt = Annotated[
     str,
     typer.Option(help="exact (mujoco.batch, default) or reference (plain MuJoCo per simulation)."),
 ]
+DatabaseUrlOpt = Annotated[
+    str | None,
+    typer.Option(help="Database of a registered robot (default: CMPDB_DATABASE_URL)."),
+]
 
 
 @friendly
@@ -29,14 +33,16 @@ def reproduce_reach(
     out: Annotated[Path, typer.Option(help="Output folder.")],
     robot: Annotated[str, typer.Option(help="Robot of the registry.")] = "coman_arm",
     engine: EngineOpt = "exact",
+    database_url: DatabaseUrlOpt = None,
 ) -> None:
     """Experiment 1: 8 reaches on a 14 cm circle learned from zero (Fig. 2, Fig. 3)."""
+    from server.cli.local.robots import load_any_robot
     from server.experiments.reach import run_reach
-    from server.learning.robots import load_robot
     from server.reports.reach import write_reach
 
+    arm = load_any_robot(robot, database_url)
     with executions(console, "reach") as on_iteration:
-        report = run_reach(load_robot(robot), engine=engine, iter_callback=on_iteration)
+        report = run_reach(arm, engine=engine, iter_callback=on_iteration)
     paths = write_reach(report, out)
     data = report.to_dict()
     table = Table("offset [m]", "iterations", "first mean [mm]", "final mean [mm]", "converged")
@@ -61,14 +67,16 @@ def reproduce_reach(
 def reproduce_expand(
     out: Annotated[Path, typer.Option(help="Output folder.")],
     robot: Annotated[str, typer.Option(help="Robot of the registry.")] = "coman_arm",
+    database_url: DatabaseUrlOpt = None,
 ) -> None:
     """Experiment 2: the 8 reaches learned from zero vs. with GPR (Fig. 4, Fig. 5)."""
+    from server.cli.local.robots import load_any_robot
     from server.experiments.expand import run_expand
-    from server.learning.robots import load_robot
     from server.reports.expand import write_expand
 
+    arm = load_any_robot(robot, database_url)
     with executions(console, "expand") as on_iteration:
-        report = run_expand(load_robot(robot), iter_callback=on_iteration)
+        report = run_expand(arm, iter_callback=on_iteration)
     data = report.to_dict()
     console.print(
         f"cold iterations {data['cold']['iterations']} (sum {sum(data['cold']['iterations'])})"
@@ -92,14 +100,15 @@ def reproduce_beyond(
     out: Annotated[Path, typer.Option(help="Output folder.")],
     robot: Annotated[str, typer.Option(help="Robot of the registry.")] = "coman_arm",
     budget: Annotated[int, typer.Option(help="Queries of the active expansion.")] = 8,
+    database_url: DatabaseUrlOpt = None,
 ) -> None:
     """Beyond the paper: active expansion, and generalization over duration and payload."""
     import json
 
+    from server.cli.local.robots import load_any_robot
     from server.experiments.beyond import beyond_to_dict, run_active, run_duration_payload
-    from server.learning.robots import load_robot
 
-    arm = load_robot(robot)
+    arm = load_any_robot(robot, database_url)
     with executions(console, "active expansion"):  # no callback: spinner and clock
         active = run_active(arm, budget=budget)
     with executions(console, "duration and payload"):

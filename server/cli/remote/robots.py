@@ -1,7 +1,9 @@
-"""``cmpdb robots``: the robots a service can simulate."""
+"""``cmpdb robots``: the robots a service can simulate (``cmpdb robots add``, the group's
+command, registers one: server/cli/local/robots.py)."""
 
 from __future__ import annotations
 
+import typer
 from rich.table import Table
 
 from server.cli.output import print_table
@@ -9,8 +11,12 @@ from server.cli.remote.client import connect, console, print_json
 from server.cli.remote.options import ApiKeyOpt, JsonOpt, UrlOpt
 
 
-def robots(url: UrlOpt = None, api_key: ApiKeyOpt = None, as_json: JsonOpt = False) -> None:
+def robots(
+    ctx: typer.Context, url: UrlOpt = None, api_key: ApiKeyOpt = None, as_json: JsonOpt = False
+) -> None:
     """The robots the service can simulate, with their gain presets."""
+    if ctx.invoked_subcommand is not None:
+        return None
     with connect(url, api_key) as client:
         reply = client.list_robots()
     if as_json:

@@ -7,6 +7,7 @@ from importlib import resources
 import mujoco
 import numpy as np
 
+from server.learning.robots.bundle import ModelBundle
 from server.learning.robots.robot import ImpedanceGains, Robot
 
 NAME = "coman_arm"
@@ -27,6 +28,12 @@ def _spec() -> mujoco.MjSpec:
     return mujoco.MjSpec.from_string(xml)
 
 
+def bundle() -> ModelBundle:
+    """The model's bytes: the one MJCF file (its geoms are primitives, no meshes)."""
+    data = resources.files("server.learning.robots").joinpath("models", MODEL_FILE).read_bytes()
+    return ModelBundle(root=MODEL_FILE, files={MODEL_FILE: data})
+
+
 def make_coman_arm() -> Robot:
     spec = _spec()
     model = spec.compile()
@@ -44,5 +51,6 @@ def make_coman_arm() -> Robot:
         timestep_s=float(model.opt.timestep),
         gains=GAINS,
         spec_factory=_spec,
+        bundle_factory=bundle,
         description="CoMan-like right arm: shoulder pitch, roll, yaw, elbow; fixed torso",
     )

@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 
 from server.learning.errors import ModelUnavailableError
+from server.learning.robots.bundle import ModelBundle
 from server.learning.robots.robot import ImpedanceGains, Robot
 
 NAME = "iiwa14"
@@ -62,6 +63,17 @@ def _spec() -> mujoco.MjSpec:
     return spec
 
 
+def bundle() -> ModelBundle:
+    """The menagerie files the model is made of (iiwa14.xml and its meshes), as stored."""
+    try:
+        import mujoco_menagerie
+
+        path = mujoco_menagerie.get(MENAGERIE_ROBOT).xml(MENAGERIE_ENTRY)
+    except Exception as exc:  # as in _spec: the model is absent
+        raise ModelUnavailableError(f"cannot load {NAME}: {exc}; {HOW_TO_GET}") from exc
+    return ModelBundle.from_file(path)
+
+
 def make_iiwa14() -> Robot:
     spec = _spec()
     try:
@@ -81,5 +93,6 @@ def make_iiwa14() -> Robot:
         timestep_s=float(model.opt.timestep),
         gains=GAINS,
         spec_factory=_spec,
+        bundle_factory=bundle,
         description="KUKA LBR iiwa 14 (MuJoCo Menagerie), 7 torque motors",
     )

@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from server.learning.errors import InvalidInputError
+from server.learning.robots.bundle import ModelBundle
 from server.learning.validation import FloatArray, finite, finite_array, positive
 
 
@@ -77,6 +78,14 @@ class Robot:
     #: The registry arm a scene is built on ("" for an arm itself): per-arm settings, such
     #: as the learning rate, follow it.
     arm: str = ""
+    #: "built-in" (a module of this package), "mjcf" or "menagerie" (registered by a user).
+    source: str = "built-in"
+    #: The model's bytes (``bundle.ModelBundle``) on demand; its sha256 is ``model_sha256``.
+    bundle_factory: Callable[[], ModelBundle] | None = field(default=None, repr=False)
+    #: eq. 13's r = alpha_t / K_p per learning preset; empty: ``params.LEARNING_RATE``'s.
+    learning_rate: Mapping[str, float] = field(default_factory=dict)
+    #: What registration changed in a user's model, one line each (``convert.py``).
+    conversion_notes: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "home_qpos", finite_array("home_qpos", self.home_qpos, (None,)))
@@ -87,6 +96,11 @@ class Robot:
         )
         if "low" not in self.gains or "stiff" not in self.gains:
             raise InvalidInputError("gains", "needs at least the 'low' and 'stiff' presets")
+
+    @cached_property
+    def model_sha256(self) -> str:
+        """The sha256 of the model's files (MJCF + assets); "" when it has no bundle."""
+        return "" if self.bundle_factory is None else self.bundle_factory().sha256
 
     def make_spec(self) -> mujoco.MjSpec:
         """A fresh editable spec on every call; edit it freely (site actuators, payloads)."""
