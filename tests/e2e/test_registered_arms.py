@@ -79,6 +79,15 @@ def test_reach_converges_on_all_eight_targets(registered: str, arm: str, tmp_pat
     assert done.returncode == 0, done.stdout + done.stderr
     report = json.loads((out / "reach.json").read_text())
     targets = report["targets"]
+    for t in targets:
+        print(
+            f"{arm} reach {np.round(t['goal_offset_m'][:2], 3).tolist()}: I={t['iterations']} "
+            f"executions {t['executions']} mean {t['initial_mean_error_m'] * 1e3:.2f} -> "
+            f"{t['final_mean_error_m'] * 1e3:.3f} mm, max {t['final_max_error_m'] * 1e3:.3f} mm"
+        )
+    print(
+        f"{arm} reach: stiff K_p for the same accuracy {report['stiff_kp_for_same_accuracy']:.0f}"
+    )
     assert len(targets) == 8 and all(t["converged"] for t in targets), targets
     assert np.median([t["executions"] for t in targets]) <= 3  # measured 3 on each arm
     assert max(t["final_mean_error_m"] for t in targets) < 1e-3  # e_c: 1 mm mean
@@ -98,6 +107,8 @@ def test_the_learning_matrix_converges(registered: str, arm: str) -> None:
         if reachable(robot, plan.p_d_m):
             done.append(row)
     assert len(done) >= 15, [r.movement.name for r in done]  # measured: 20 of 20 reachable
+    for r in rows:
+        print(f"{arm} matrix {r.movement.name}: {r.to_dict()}")
     failed = [r.movement.name for r in done if not r.result.converged]
     assert failed == []
     # measured median 3-4, at most 8 executions
@@ -125,6 +136,7 @@ def test_an_expand_job_works(registered: str, arm: str) -> None:
         assert job["status"] == "succeeded", job
         cmps = [client.get(f"/api/v1/cmps/{i}").json() for i in job["result_cmp_ids"]]
         robot = client.get(f"/api/v1/robots/{arm}").json()
+    print(f"{arm} expand: {job['query_results']}")
     assert [c["metadata"]["n_examples"] for c in cmps] == [0, 1, 2]  # one round per query
     assert all(c["gains"]["model_sha256"] == robot["model_sha256"] for c in cmps)
     assert all(c["mean_error_m"] < 1e-3 for c in cmps)

@@ -30,20 +30,37 @@ from tests.e2e.test_viewer_browser import (  # the browser, the service and what
     SCREENSHOT,
     SceneLog,
     Service,
-    screenshot_scene,
     service,  # noqa: F401  (the fixture)
     wait_for_job,
     wait_until,
 )
-from tests.e2e.viewer_pixels import FILL_SHARE, color_mask, framing
+from tests.e2e.viewer_pixels import FILL_SHARE, color_mask, framing, scene_pixels, shows_paths
 from tests.robot_models import SHARED_ARMS, shared_arm_path
 from tests.utils import demonstration_body
 from web_viewer.geometry import geom_meshes
 from web_viewer.paths import BLACK, RED
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "screenshots"
+#: What GUI_SHOWS_JOB waits for, piece by piece (printed when it times out).
+STATE = """() => ({
+    text: document.body.innerText.slice(0, 400),
+    opacity: [...document.querySelectorAll("canvas")].map((c) => getComputedStyle(c).opacity),
+    charts: document.querySelectorAll(".uplot").length,
+})"""
 REACH_M = (0.0, 0.14, 0.0)
 REACH_S = 1.0
+
+
+def _screenshot(page, path: Path, box) -> np.ndarray:
+    """``screenshot_scene`` with a patient renderer: software WebGL drawing an arm of
+    ~125,000 mesh faces on a busy machine took over Playwright's 30 s for one frame."""
+    deadline = time.monotonic() + 300.0
+    while True:
+        page.screenshot(path=str(path), timeout=300_000)
+        rgb = scene_pixels(path, box)
+        if shows_paths(rgb, blue=False) or time.monotonic() > deadline:
+            return rgb
+        page.wait_for_timeout(500)
 
 
 @pytest.mark.slow  # minutes: three arms with their meshes, software WebGL
@@ -100,12 +117,19 @@ def test_browser_shows_each_registered_arm_with_its_meshes(service: Service):  #
                     120.0,
                     f"{name}'s {geoms} meshes and its learned path",
                 )
-                page.wait_for_function(GUI_SHOWS_JOB, arg=str(job_id), polling=200, timeout=90_000)
+                try:
+                    page.wait_for_function(
+                        GUI_SHOWS_JOB, arg=str(job_id), polling=500, timeout=240_000
+                    )
+                except Exception:
+                    page.screenshot(path=str(SCREENSHOT.with_name(f"viewer-{name}-timeout.png")))
+                    print(f"{name}: the page never showed job {job_id}: {page.evaluate(STATE)}")
+                    raise
                 _, box = page.evaluate(CHARTS_AND_SCENE_BOX)
                 path = SCREENSHOT.with_name(f"viewer-{name}.png")
                 path.parent.mkdir(parents=True, exist_ok=True)
                 time.sleep(1.0)  # the camera's move to the new job settles
-                rgb = screenshot_scene(page, path, box, blue=False, timeout_s=20.0)
+                rgb = _screenshot(page, path, box)
                 shots[name] = (path, rgb, len(scene.under(f"/robots/{name}/", "Mesh")), geoms)
         finally:
             browser.close()

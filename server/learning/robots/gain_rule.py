@@ -8,9 +8,10 @@ gravity torque g(q_0), the motor limits tau_max and the control period dt = 1 ms
 
 - ``low`` K_p = omega^2 lambda_max(Lambda), omega = 2 pi F_LOW_HZ: the heaviest Cartesian
   direction oscillates at F_LOW_HZ, the lighter ones faster. Low enough that a zero TP
-  misses a 1 s reach by centimetres (the paper's compliant regime), high enough to track
-  it at all. Both measured presets sit at 2.1 Hz (coman_arm) and 2.9 Hz (iiwa14) by this
-  measure; F_LOW_HZ is their geometric middle.
+  misses a 1 s reach by millimetres to centimetres (the paper's compliant regime), high
+  enough to track it. By this measure the measured presets sit at 2.1 Hz (coman_arm) and
+  2.9 Hz (iiwa14); F_LOW_HZ lies in that span (2.5 Hz left the Kinova Gen3's reaches at 4
+  executions, its second one 1.61 mm for the check's 1.5; 2.75 Hz gives 3).
 - K_d = 2 zeta sqrt(K_p lambda_max), zeta = 1: critical along the heaviest direction,
   overdamped along the others (never oscillating).
 - ``stiff``: STIFF_FACTOR x K_p (the measured presets' 15x, "about 10x"), K_d critical again.
@@ -19,19 +20,19 @@ gravity torque g(q_0), the motor limits tau_max and the control period dt = 1 ms
 - K_q = |N g(q_0)|_inf / SAG_RAD: the null-space spring holds gravity's pull on the
   self-motion to SAG_RAD (a 7-DOF arm's 4 self-motion DOF fall into a joint limit within
   2 s without it; test_robots.py measures it on iiwa14). 0 for a 3-DOF arm (N = 0).
-- Motor limits: K_p is capped so that the feedback force of an error of CAP_ERROR_M (low)
-  or CAP_ERROR_M / 10 (stiff) stays within the force F_cap the motors can exert in every
-  direction at home beyond holding gravity: F_cap = min_u min_j (tau_max_j - |g_j|) /
-  |(J^T u)_j| over unit directions u.
+- Motor limits: K_p is capped so that the feedback force of an error of CAP_ERROR_M (5 cm
+  low, 5 mm stiff: what each preset is meant to leave) stays within the force F_cap the
+  motors exert in every direction at home beyond holding gravity: F_cap = min_u min_j
+  (tau_max_j - |g_j|) / |(J^T u)_j| over unit directions u.
 - Explicit-loop stability: eq. 7 applies its damping D = K_d J^T J + K_n N as a torque
   computed from the state at the start of each 1 ms step, and an explicit damper is stable
-  only while dt lambda_max(M^-1 D) < 2. ``armature_floor`` finds the armature for that with
-  the low preset at STABILITY_MARGIN (a margin of 4); a stiff K_d beyond it is capped.
+  only while dt lambda_max(M^-1 D) < 2. Each preset must stay within STABILITY_MARGIN
+  (0.5 low, 1.0 stiff); ``armature_floor`` gives joints without armature the least that
+  achieves it, and a K_d still beyond it is lowered to it.
 - eq. 13: alpha_t = r K_p(low) with r dimensionless: the fraction of the feedback force at
-  the current error that one execution adds to the TP. LEARNING_RATE holds r per preset,
-  the smaller of the two built-in arms' measured rates (0.6/0.7 default, 0.3/0.5 paper,
-  rounded to their geometric middle for the paper's 0.995); beta_t = 0.5 s alpha_t (the
-  paper's ratio).
+  the current error that one execution adds to the TP. LEARNING_RATE holds r per preset:
+  coman_arm's measured 0.6 (iiwa14's 0.7; 0.5-1.0 all converge there) for ``default``, and
+  0.4, between their 0.3 and 0.5, for ``paper``; beta_t = 0.5 s alpha_t (the paper's ratio).
 """
 
 from __future__ import annotations
