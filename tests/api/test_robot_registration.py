@@ -139,3 +139,22 @@ def test_learn_with_a_registered_robot_and_delete_it_only_when_unused(api: TestC
     assert cmp["gains"]["learning_alpha_t"] == 0.6 * cmp["gains"]["kp_n_per_m"]
     assert api.delete(f"/api/v1/cmps/{cmp_id}").status_code == 204
     assert api.delete(f"{ROBOTS}/tiny").status_code == 204
+
+
+def test_a_robot_body_may_exceed_the_body_limit_up_to_the_model_limit(tmp_path) -> None:
+    from server.api.main import create_app
+    from server.settings import Settings
+
+    url = f"sqlite:///{tmp_path / 'limits.sqlite3'}"
+    settings = Settings(
+        database_url=url, viewer_port=0, job_runner="none", max_body_bytes=1000,
+        max_model_bytes=100_000,
+    )  # fmt: skip
+    body = _body()
+    assert len(str(body)) > 1000  # over the general limit: a robot's zip is allowed more
+    with TestClient(create_app(settings)) as client:
+        assert client.post(ROBOTS, json=body).status_code == 201
+        cmp = client.post("/api/v1/cmps", json={"padding": "x" * 2000})
+        assert cmp.status_code == 413  # every other route keeps the general limit
+        huge = client.post(ROBOTS, json={**_body("big"), "padding": "x" * 200_000})
+        assert huge.status_code == 413 and "100000 bytes" in _problem(huge)
