@@ -73,9 +73,15 @@ class ScoredEngine(PerStepEngine):
         nthread: int = 1,
         backend: str = "batch",
         learn_in_contact: bool = True,
+        anti_windup: bool = True,
     ) -> None:
         super().__init__(
-            plant, learning, nthread=nthread, backend=backend, learn_in_contact=learn_in_contact
+            plant,
+            learning,
+            nthread=nthread,
+            backend=backend,
+            learn_in_contact=learn_in_contact,
+            anti_windup=anti_windup,
         )
         if scored_steps < 1:
             raise InvalidInputError("scored_steps", f"must be >= 1, got {scored_steps}")

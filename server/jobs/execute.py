@@ -108,6 +108,7 @@ def _engine(robot: Robot, learning: LearningParams, payload_kg: float = 0.0) -> 
         learning=learning.gains,
         payload_kg=payload_kg,
         learn_in_contact=learning.learn_in_contact,
+        anti_windup=learning.anti_windup,
     )
 
 

@@ -29,9 +29,14 @@ IMPEDANCE_KEYS = tuple(f.name for f in fields(ImpedanceGains))
 LEARNING_KEYS = ("learning_alpha_t", "learning_beta_t", "learning_lambda", "learning_p0")
 #: 0 when the TP learned in free space only (``learn_in_contact`` false); absent: the paper's.
 IN_CONTACT_KEY = "learning_in_contact"
+#: 1 when the engine's anti-windup was on; absent: eq. 10 as written (the paper's, and every
+#: TP learned before the rule existed).
+ANTI_WINDUP_KEY = "learning_anti_windup"
 MODEL_KEY = "model_sha256"
 #: Every key a record may hold. ``learning_lead_s`` is the former batched engine's.
-GAIN_KEYS = frozenset((*IMPEDANCE_KEYS, *LEARNING_KEYS, IN_CONTACT_KEY, "learning_lead_s"))
+GAIN_KEYS = frozenset(
+    (*IMPEDANCE_KEYS, *LEARNING_KEYS, IN_CONTACT_KEY, ANTI_WINDUP_KEY, "learning_lead_s")
+)
 _HEX = frozenset("0123456789abcdef")
 
 

@@ -21,9 +21,10 @@ from server.learning.sim.record import ExecutionRecord
 from server.learning.tp import TorquePrimitive
 from server.learning.validation import FloatArray, positive
 
-#: A TP beyond this many times a motor's limit is not a torque this robot can give: learning
-#: has run away (the same factor bounds imported TPs; docs/decisions/divergence.md).
-TP_LIMIT_FACTOR = 10.0
+#: An execution whose e_p is this many times the best of its run has blown up: learning has
+#: become unstable (the weights cannot run away: the engine keeps them within the motors'
+#: limits; docs/decisions/divergence.md).
+BLOWUP_FACTOR = 10.0
 #: A generalized estimate whose fixed-TP execution is within this many times e_c is treated
 #: as a TP learned once (``_as_learned_once``); a worse one, an extrapolation far from the
 #: examples, is learned from P_0, whose larger gains get there sooner.
@@ -176,18 +177,13 @@ def _as_learned_once(regression: RecursiveRegression, plan: ExecutionPlan) -> No
     regression.shared_iteration_gains(plan.schedule(regression.lam))
 
 
-def _divergence(
-    record: ExecutionRecord, limit_nm: FloatArray, history: list[float], patience: int
-) -> str | None:
+def _divergence(record: ExecutionRecord, history: list[float], patience: int) -> str | None:
     if not record.is_finite():
         return "diverged: the simulation became unstable (non-finite or reset by MuJoCo)"
-    peaks = np.abs(record.w_end).max(axis=1)
-    over = np.flatnonzero(peaks > TP_LIMIT_FACTOR * limit_nm)
-    if over.size:
-        j = int(over[0])
+    if history[-1] > BLOWUP_FACTOR * min(history):
         return (
-            f"diverged: the learned TP ran away (joint {j} weights reach {peaks[j]:.3g} N m, "
-            f"over {TP_LIMIT_FACTOR:g}x its motor limit of {limit_nm[j]:g} N m)"
+            f"diverged: e_p {history[-1]:.3g} m is over {BLOWUP_FACTOR:g}x its best "
+            f"({min(history):.3g} m)"
         )
     # Growth from a plateau's noise is not divergence: it must also have doubled the best.
     if (
@@ -239,7 +235,6 @@ def learn(
     for plan, tp in zip(plans, tps, strict=True):
         plan.check_tp(tp)
     regressions = [RecursiveRegression(tp.w, P0=config.p0, lam=config.lam) for tp in tps]
-    limit = engine.plant.robot.torque_limit_nm
     traces: list[list[IterationLog]] = [[] for _ in plans]
     results: list[LearningResult | None] = [None] * len(plans)
     checking = [check_first] * len(plans)
@@ -258,7 +253,7 @@ def learn(
             before = tps[i]
             log = _log(iteration, record, before, e_cs[i], learned)
             traces[i].append(log)
-            reason = _divergence(record, limit, [t.e_p for t in traces[i]], config.growth_patience)
+            reason = _divergence(record, [t.e_p for t in traces[i]], config.growth_patience)
             if log.met and not learned:
                 stop(i, before, True, "converged: e_p < e_c with the TP fixed")
             elif reason is not None:

@@ -42,6 +42,8 @@ class LearningParams:
     ``learn_in_contact``: True (the paper) lets eq. 10 learn on every step; False (opt-in, a
     deviation) stops at an execution's first step that ends touching the scene, so the TP learns
     only the free-space part (:class:`~server.learning.sim.engine.PerStepEngine`).
+    ``anti_windup``: the engine's rule at saturated motors (on in the ``default`` preset,
+    off in ``paper``: eq. 10 as written).
     """
 
     engine: str
@@ -50,6 +52,7 @@ class LearningParams:
     lam: float = LAMBDA
     p0: float = PAPER_P0
     learn_in_contact: bool = True
+    anti_windup: bool = True
 
     def __post_init__(self) -> None:
         LearningGains(self.alpha_t, self.beta_t)  # validates both
@@ -64,13 +67,16 @@ class LearningParams:
 
     def to_record(self) -> dict[str, Any]:
         """Flat record: ``learning_alpha_t``, ..., ``learning_lambda``, and ``engine``; with
-        ``learning_in_contact`` 0 when the TP learned in free space only (records hold numbers,
-        and one without the key learned as the paper does)."""
+        ``learning_in_contact`` 0 when the TP learned in free space only and
+        ``learning_anti_windup`` 1 when the engine's anti-windup was on (records hold numbers,
+        and one without the keys learned as the paper does)."""
         values = asdict(self)
         engine = values.pop("engine")
         values["lambda"] = values.pop("lam")
         if not values.pop("learn_in_contact"):
             values["in_contact"] = 0.0
+        if values.pop("anti_windup"):
+            values["anti_windup"] = 1.0
         return {**{f"learning_{k}": v for k, v in values.items()}, "engine": engine}
 
 
@@ -83,6 +89,9 @@ LEARNING_RATE = {
 }
 DEFAULT_LEARNING_RATE = 0.5
 LAMBDA_BY_PRESET = {"default": DEFAULT_LAMBDA, "paper": LAMBDA}
+#: The engine's anti-windup: on by default (it acts only at a saturated motor), off in the
+#: paper's preset, which runs eq. 10 as written.
+ANTI_WINDUP_BY_PRESET = {"default": True, "paper": False}
 
 
 def learning_params(
@@ -95,6 +104,7 @@ def learning_params(
     lam: float | None = None,
     p0: float | None = None,
     learn_in_contact: bool | None = None,
+    anti_windup: bool | None = None,
 ) -> LearningParams:
     """The robot's learning settings from ``preset``, with any value given overriding it.
 
@@ -119,6 +129,7 @@ def learning_params(
         lam=LAMBDA_BY_PRESET[preset] if lam is None else lam,
         p0=PAPER_P0 if p0 is None else p0,
         learn_in_contact=True if learn_in_contact is None else learn_in_contact,
+        anti_windup=ANTI_WINDUP_BY_PRESET[preset] if anti_windup is None else anti_windup,
     )
 
 

@@ -32,6 +32,7 @@ OPTIONS: dict[str, Any] = {
     "lambda": 0.99,
     "p0": 2.0,
     "learn_in_contact": False,
+    "anti_windup": True,  # the paper preset's is False: the option overrides it
 }
 JOBS = [
     (LearnJobCreate, {"type": "learn", "cmp_id": 1, "init": "zero"}),
@@ -76,7 +77,13 @@ def test_the_job_learns_with_the_options_it_was_given() -> None:
     options = JobLearningOptions.from_params(OPTIONS)
     learning = job_learning_params(load_robot("coman_arm"), options)
     assert learning == LearningParams(
-        engine="reference", alpha_t=1200.0, beta_t=600.0, lam=0.99, p0=2.0, learn_in_contact=False
+        engine="reference",
+        alpha_t=1200.0,
+        beta_t=600.0,
+        lam=0.99,
+        p0=2.0,
+        learn_in_contact=False,
+        anti_windup=True,
     )
     n_steps = 500
     config = options.learning_config(n_steps, learning, done=2)
@@ -86,7 +93,7 @@ def test_the_job_learns_with_the_options_it_was_given() -> None:
 
 def test_options_left_out_take_the_defaults() -> None:
     learning = job_learning_params(load_robot("coman_arm"), JobLearningOptions())
-    assert learning.engine == "exact" and learning.learn_in_contact
+    assert learning.engine == "exact" and learning.learn_in_contact and learning.anti_windup
     config = JobLearningOptions().learning_config(500, learning, done=DEFAULT_MAX_ITERATIONS)
     assert config.mean_error_m == DEFAULT_MEAN_ERROR_M
     assert config.max_iterations == 1  # a resumed job that used them all still runs one

@@ -46,6 +46,15 @@ LearnInContact = Annotated[
         "with contact: a TP learned on a table otherwise learns to push into it).",
     ),
 ]
+AntiWindup = Annotated[
+    bool | None,
+    Field(
+        description="The engine's rule at a saturated motor. true (the default preset's; a "
+        "deviation that acts only when a motor saturates): a joint whose command is beyond "
+        "its motor's limit learns none of the push the motor cannot give, and no TP weight "
+        "grows past the limit. false (the paper preset's): eq. 10 as written.",
+    ),
+]
 EC = Annotated[
     float | None,
     Field(
@@ -79,6 +88,7 @@ class LearningOptions(BaseModel):
     lambda_: Lambda = Field(default=None, alias="lambda")
     p0: P0 = None
     learn_in_contact: LearnInContact = None
+    anti_windup: AntiWindup = None
 
 
 # A job's own fields are in a base of their own only so that they come first in the body's

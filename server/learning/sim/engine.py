@@ -45,6 +45,12 @@ class PerStepEngine:
     that execution: from the contact on the scene, not the TP, moves the arm, and eq. 13
     there teaches the TP to push into it (docs/decisions/learn-in-contact.md). Without contact
     it is the paper's method, step for step.
+
+    ``anti_windup`` True (the default; a deviation that acts only when a motor saturates): a
+    joint whose command is beyond its motor's limit learns none of the push the motor cannot
+    give, and no weight of a learning movement grows past its joint's limit, so eq. 10 cannot
+    integrate torque that will never be applied (docs/decisions/anti-windup.md). Without
+    saturation it is the paper's method, bit for bit; False: eq. 10 as written, always.
     """
 
     def __init__(
@@ -55,6 +61,7 @@ class PerStepEngine:
         nthread: int = 1,
         backend: str = "batch",
         learn_in_contact: bool = True,
+        anti_windup: bool = True,
     ) -> None:
         if backend not in BACKENDS:
             raise InvalidInputError("backend", f"must be one of {BACKENDS}, got {backend!r}")
@@ -75,6 +82,7 @@ class PerStepEngine:
         self.nthread = max(1, int(nthread))
         self.backend = backend
         self.learn_in_contact = bool(learn_in_contact)
+        self.anti_windup = bool(anti_windup)
         self._steppers: dict[int, Stepper] = {}
 
     def close(self) -> None:
@@ -179,6 +187,10 @@ class PerStepEngine:
         stepper = self._stepper(B)
         stepper.reset(q0)
         p_dot_prev = np.zeros((B, 3))
+        limit = law.tau_max_nm  # (M,) [N m]
+        # (B, M, 1): a learning movement's weights of joint j stay within its limit; a fixed
+        # TP (a check, batched with learning movements) is never touched.
+        limit_w = np.where(learn[:, None, None], limit[None, :, None], np.inf)
         free = np.ones(B, dtype=bool)  # no contact yet in this execution (learn_in_contact)
         with np.errstate(all="ignore"):  # a diverging simulation is reported, not raised
             for k in range(L):
@@ -202,7 +214,13 @@ class PerStepEngine:
                         free &= force_rec[k] == 0.0
                         eps = eps * free[:, None]
                 if eps is not None:  # eq. 10: w(k+1) = w(k) + psi P(k+1) eps(k)
+                    if self.anti_windup:  # none of the push a saturated motor cannot give
+                        windup = (np.abs(tau) > limit) & (eps * tau > 0.0)
+                        if windup.any():
+                            eps = np.where(windup, 0.0, eps)
                     W += eps[:, :, None] * step_gain[k]
+                    if self.anti_windup:  # no weight past its motor's limit
+                        np.clip(W, -limit_w, limit_w, out=W)
         tau_rec = law.saturate(tau_rec)
         failed = stepper.failed()
         for b in np.flatnonzero(learn):

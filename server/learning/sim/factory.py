@@ -20,9 +20,11 @@ def make_engine(
     payload_kg: float = 0.0,
     nthread: int = 1,
     learn_in_contact: bool = True,
+    anti_windup: bool = True,
 ) -> PerStepEngine:
     """The engine ``engine`` on the robot with ``gains`` (default: its low preset);
-    ``learn_in_contact`` False: the opt-in of :class:`PerStepEngine`."""
+    ``learn_in_contact`` False: the opt-in of :class:`PerStepEngine`; ``anti_windup``: its
+    rule at saturated motors (False: eq. 10 as written)."""
     if engine not in ENGINES:
         raise InvalidInputError("engine", f"must be one of {tuple(ENGINES)}, got {engine!r}")
     plant = ImpedancePlant(robot, gains or robot.gains["low"], payload_kg)
@@ -32,4 +34,5 @@ def make_engine(
         nthread=nthread,
         backend=ENGINES[engine],
         learn_in_contact=learn_in_contact,
+        anti_windup=anti_windup,
     )
