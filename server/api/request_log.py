@@ -65,21 +65,22 @@ class RequestIdMiddleware:
         # for the 500 handler, which Starlette runs outside this middleware (after the reset)
         scope.setdefault("state", {})["request_id"] = rid
         status = 500
-        started = time.perf_counter()
-
-        started = False
+        # Two names, never one: a flag that reused the clock's name timed every request
+        # from the machine's boot (issue 28).
+        started_s = time.perf_counter()
+        responding = False
 
         async def send_with_id(message: Message) -> None:
-            nonlocal status, started
+            nonlocal status, responding
             if message["type"] == "http.response.start":
-                status, started = int(message["status"]), True
+                status, responding = int(message["status"]), True
                 message["headers"] = [*message.get("headers", []), (HEADER, rid.encode())]
             await send(message)
 
         try:
             await self.app(scope, receive, send_with_id)
         except Exception as exc:
-            if started:  # mid-response: nothing else can be sent
+            if responding:  # mid-response: nothing else can be sent
                 raise
             # Answered here rather than by Starlette's outermost handler, which re-raises
             # after it: uvicorn then logged a second traceback and closed the connection,
@@ -87,7 +88,7 @@ class RequestIdMiddleware:
             response = await unexpected_error(Request(scope), exc)
             await response(scope, receive, send_with_id)
         finally:
-            elapsed_s = time.perf_counter() - started
+            elapsed_s = time.perf_counter() - started_s
             log.info("%s %s %d %.1f ms", scope["method"], scope["path"], status, elapsed_s * 1e3)
             if self.metrics is not None:
                 self.metrics.observe(scope["method"], route_template(scope), status, elapsed_s)
