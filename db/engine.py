@@ -21,6 +21,7 @@ from typing import Any
 from sqlalchemy import Engine, create_engine, event, make_url
 from sqlalchemy.orm import Session, sessionmaker
 
+from db.sqlite_guard import SqliteFiles
 from server.database_url import unencoded_credentials
 from server.extras import needs
 
@@ -58,9 +59,11 @@ def make_engine(url: str, **kwargs: Any) -> Engine:
             return create_engine(
                 url, json_serializer=json_serializer, pool_pre_ping=True, **(defaults | kwargs)
             )
+    files = None
     if parsed.database and parsed.database != ":memory:":
         Path(parsed.database).parent.mkdir(parents=True, exist_ok=True)
         kwargs = {"pool_size": SQLITE_POOL_SIZE} | kwargs
+        files = SqliteFiles(str(Path(parsed.database).absolute()))
     engine = create_engine(
         url,
         json_serializer=json_serializer,
@@ -68,7 +71,7 @@ def make_engine(url: str, **kwargs: Any) -> Engine:
         **kwargs,
     )
     event.listen(engine, "connect", _sqlite_on_connect)
-    event.listen(engine, "begin", _sqlite_on_begin)
+    event.listen(engine, "begin", functools.partial(_sqlite_on_begin, files))
     return engine
 
 
@@ -83,8 +86,10 @@ def _sqlite_on_connect(dbapi_connection: Any, _record: Any) -> None:
     cursor.close()
 
 
-def _sqlite_on_begin(connection: Any) -> None:
+def _sqlite_on_begin(files: SqliteFiles | None, connection: Any) -> None:
     mode = connection.get_execution_options().get(_BEGIN_OPTION, "DEFERRED")
+    if files is not None:  # a file that became unwritable: a 503, not SQLite's SIGBUS
+        files.check(write=mode != "DEFERRED")
     # Straight to the driver: BEGIN returns no rows, and SQLAlchemy's execution path (events,
     # a cursor result) cost a third of a cached read's time under load.
     connection.connection.dbapi_connection.execute(f"BEGIN {mode}")

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import sqlite3
+
+from sqlalchemy.exc import OperationalError
+
 
 class RecordNotFoundError(LookupError):
     """No row of ``kind`` has the key ``key``."""
@@ -31,3 +35,17 @@ class DuplicateNameError(Exception):
         super().__init__(f"{kind} {name!r} exists already; pick another name")
         self.kind = kind
         self.name = name
+
+
+class DatabaseNotWritableError(OperationalError):
+    """A file of the SQLite database can no longer be written (made read-only or immutable,
+    or its file system remounted read-only). An OperationalError, so that the API answers it
+    as it answers a database that is down: 503, ``/problems/unavailable``."""
+
+    def __init__(self, path: str) -> None:
+        message = (
+            f"{path} is not writable (a read-only or immutable file, or a read-only file "
+            "system): transactions are refused until it is writable again"
+        )
+        super().__init__("BEGIN", None, sqlite3.OperationalError(message))
+        self.path = path

@@ -9,6 +9,8 @@ line. Level and format come from ``CMPDB_LOG_LEVEL`` / ``CMPDB_LOG_JSON`` or ``-
 from __future__ import annotations
 
 import contextvars
+import faulthandler
+import io
 import json as jsonlib
 import logging
 import logging.config
@@ -112,3 +114,17 @@ def configure_logging(level: str = "INFO", *, json: bool = False) -> None:
         }
     )
     route_mujoco_warnings()
+
+
+def log_fatal_signals() -> None:
+    """On a fatal signal (SIGSEGV, SIGBUS, SIGFPE, SIGABRT, SIGILL), print every thread's
+    Python stack to stderr before the process dies: the one death a process cannot log
+    itself. SQLite writes its -shm file through a memory map, and a write to a page of a
+    file made immutable meanwhile is a SIGBUS (issue 28): db/engine.py refuses transactions
+    on such files first, and this names the rare one that got past that check."""
+    if faulthandler.is_enabled():
+        return
+    try:
+        faulthandler.enable(all_threads=True)
+    except (AttributeError, ValueError, io.UnsupportedOperation):  # stderr without a file
+        logging.getLogger(__name__).warning("no stack dump on fatal signals: stderr has no fd")

@@ -33,7 +33,7 @@ def serve(
     import uvicorn
 
     from server.api.main import create_app
-    from server.logs import configure_logging
+    from server.logs import configure_logging, log_fatal_signals
     from server.settings import VAR_DIR, Settings, redacted_url
 
     overrides = {
@@ -50,6 +50,7 @@ def serve(
     }
     settings = Settings(**overrides)  # type: ignore[arg-type]
     configure_logging(settings.log_level, json=settings.log_json)
+    log_fatal_signals()  # a SIGBUS (SQLite's -shm map) or SIGSEGV is logged, not silent
     if settings.database_url.startswith("sqlite:///"):
         VAR_DIR.mkdir(exist_ok=True)
     _check_access_or_exit(settings)
