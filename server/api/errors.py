@@ -15,8 +15,9 @@ from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 
-from db.errors import RecordNotFoundError, StaleVersionError
+from db.errors import DatabaseNotWritableError, RecordNotFoundError, StaleVersionError
 from server.api.schemas.common import FieldError, Problem, ProblemType
+from server.jobs.runners import JobRunnerUnavailableError
 from server.learning.errors import InvalidInputError, ModelUnavailableError
 from server.services.generalize import NothingToGeneralizeError
 from server.services.jobs import JobConflictError
@@ -155,12 +156,17 @@ async def _on_model_unavailable(request: Request, exc: Exception) -> JSONRespons
     return problem_response(request, 503, str(exc))
 
 
+async def _on_runner_unavailable(request: Request, exc: Exception) -> JSONResponse:
+    return problem_response(request, 503, str(exc), headers={"Retry-After": "5"})
+
+
 async def _on_database_down(request: Request, exc: Exception) -> JSONResponse:
     # The driver's text names host and port (never the password); the client needs neither.
     log.error("database unavailable on %s %s: %s", request.method, request.url.path, exc)
-    return problem_response(
-        request, 503, "the database is unavailable; try again later", headers={"Retry-After": "5"}
-    )
+    detail = "the database is unavailable; try again later"
+    if isinstance(exc, DatabaseNotWritableError):  # the file's path stays in the log
+        detail = "the database's files cannot be written (read-only or immutable); try again later"
+    return problem_response(request, 503, detail, headers={"Retry-After": "5"})
 
 
 async def _on_http(request: Request, exc: Exception) -> JSONResponse:
@@ -251,6 +257,7 @@ def install_problem_handlers(app: FastAPI) -> None:
         NothingToGeneralizeError: _on_conflict,
         JobConflictError: _on_conflict,
         ModelUnavailableError: _on_model_unavailable,
+        JobRunnerUnavailableError: _on_runner_unavailable,
         # a lost or refused connection (PostgreSQL down, SQLite locked past its timeout)
         OperationalError: _on_database_down,
         StarletteHTTPException: _on_http,

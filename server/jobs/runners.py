@@ -9,12 +9,18 @@ from db.engine import Database
 from server.settings import Settings
 
 
+class JobRunnerUnavailableError(Exception):
+    """The runner cannot take a job now (stopped, or its queue unreachable): POST /jobs
+    answers 503 and keeps no job it could not hand over."""
+
+
 class JobRunner(Protocol):
     def start(self, database: Database) -> list[int]: ...
 
     def submit(self, job_id: int) -> object:
         """Run job ``job_id`` (its row is committed); an ``int`` returned is the job's id in
-        the runner's own queue, which the API keeps in the job's params for ``abort``."""
+        the runner's own queue, which the API keeps in the job's params for ``abort``.
+        Raises (JobRunnerUnavailableError, or its queue's own error) if it cannot."""
         ...
 
     def abort(self, queue_id: int) -> None:

@@ -6,7 +6,8 @@ the route commits it and hands it to the runner.
 
 from __future__ import annotations
 
-from collections.abc import AsyncIterator
+import logging
+from collections.abc import AsyncIterator, Callable
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
@@ -14,6 +15,7 @@ from fastapi.sse import EventSourceResponse, ServerSentEvent
 from sqlalchemy.orm import Session
 
 from db.models import JobIterationRecord, JobRecord, JobStatus
+from db.repository import job_recovery
 from db.repository import jobs as repo
 from server.api.auth import WRITE_ACCESS, bearer, get_principal
 from server.api.deps import (
@@ -38,10 +40,11 @@ from server.api.schemas.jobs import (
     LearnJobCreate,
     QueryResultPublic,
 )
-from server.jobs.runners import JobRunner
+from server.jobs.runners import JobRunner, JobRunnerUnavailableError
 from server.services import jobs as service
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
+log = logging.getLogger(__name__)
 MAX_PAGE = 200
 #: Key in a job's params of its procrastinate job id (team mode).
 PROCRASTINATE_ID = "procrastinate_id"
@@ -74,7 +77,7 @@ def _public(record: JobRecord, e_p: list[float]) -> JobPublic:
     "",
     status_code=202,
     dependencies=WRITE_ACCESS,
-    responses={**_ACCEPTED, **problem_responses(404, 409, 422)},
+    responses={**_ACCEPTED, **problem_responses(404, 409, 422, 503)},
 )
 def create_job(
     body: JobCreate,
@@ -103,8 +106,12 @@ def create_job(
             params=params,
         )
     session.commit()  # the runner reads it from another connection
-    _submit(request, session, record)
-    return _accepted(response, record.id, "queued")
+    job_id = record.id
+    # A job no runner took is deleted, not kept: the client gets a 503 and never learns its
+    # id, so any row left (queued or failed) would be a job nobody asked for, shown in
+    # every listing and count. Nothing else refers to a job that never ran.
+    _submit(request, session, record, lambda s: job_recovery.withdraw_queued_job(s, job_id=job_id))
+    return _accepted(response, job_id, "queued")
 
 
 def _accepted(response: Response, job_id: int, status: JobStatusName) -> JobAccepted:
@@ -113,10 +120,25 @@ def _accepted(response: Response, job_id: int, status: JobStatusName) -> JobAcce
     return JobAccepted(id=job_id, status=status)
 
 
-def _submit(request: Request, session: Session, record: JobRecord) -> None:
-    """Hand the job to the runner; keep procrastinate's job id, which cancel aborts."""
+def _submit(
+    request: Request, session: Session, record: JobRecord, undo: Callable[[Session], bool]
+) -> None:
+    """Hand the job to the runner; keep procrastinate's job id, which cancel aborts.
+
+    The job is committed first (the runner reads it from another connection). If the runner
+    does not take it, ``undo`` takes the commit back and the answer is a 503: a job is never
+    left queued with no runner to run it, behind a 5xx (issue 28)."""
     runner: JobRunner = request.app.state.runner
-    handle = runner.submit(record.id)
+    try:
+        handle = runner.submit(record.id)
+    except Exception as exc:
+        log.error("job %s: the job runner did not take it: %r", record.id, exc)
+        undone = undo(session)
+        session.commit()
+        kept = "" if undone else " (it had left the queue meanwhile, and was kept)"
+        raise JobRunnerUnavailableError(
+            f"the job runner cannot take jobs now ({exc}){kept}; try again later"
+        ) from exc
     if isinstance(handle, int):  # only the distributed runner returns a queue id
         # A worker may hold the job already: this UPDATE writes params (and updated_at)
         # only, never the status columns the worker owns.
@@ -202,18 +224,23 @@ def cancel_job(
     "/{job_id}/resume",
     status_code=202,
     dependencies=WRITE_ACCESS,
-    responses={**_ACCEPTED, **problem_responses(404, 409)},
+    responses={**_ACCEPTED, **problem_responses(404, 409, 503)},
 )
 def resume_job(
     job_id: RowId, request: Request, session: SessionDep, response: Response
 ) -> JobAccepted:
     """Continue an interrupted job from its last persisted TP."""
+    reason = repo.get_job(session, job_id=job_id).failure_reason  # kept if the runner fails
     try:
         record = repo.requeue(session, job_id=job_id)
     except repo.JobStateError as exc:
         raise HTTPException(409, str(exc)) from None
     session.commit()
-    _submit(request, session, record)
+
+    def undo(session: Session) -> bool:  # back to interrupted, resumable as it was
+        return job_recovery.undo_resume(session, job_id=job_id, reason=reason or "interrupted")
+
+    _submit(request, session, record, undo)
     return _accepted(response, record.id, "queued")
 
 
