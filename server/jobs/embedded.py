@@ -32,7 +32,7 @@ from db.repository.job_recovery import interrupt_job_of_dead_worker, job_status
 from db.repository.jobs import interrupt_running, queued_job_ids
 from server.jobs.exits import describe_exit
 from server.jobs.runners import JobRunnerUnavailableError
-from server.jobs.worker_process import serve_jobs
+from server.jobs.worker_process import serve_jobs, worker_name
 
 log = logging.getLogger(__name__)
 #: A worker that dies before it is set up is started again after this, doubling per
@@ -58,8 +58,9 @@ class _Worker:
 
     @property
     def name(self) -> str:
-        """What its jobs' ``worker`` column holds (``run_job`` writes it)."""
-        return f"embedded:{self.process.pid}"
+        """What its jobs' ``worker`` column holds."""
+        assert self.process.pid is not None  # started
+        return worker_name(self.process.pid)
 
 
 class EmbeddedRunner:
@@ -245,8 +246,9 @@ class EmbeddedRunner:
     def _bury(self, worker: _Worker) -> None:
         """A worker process has ended: its job becomes interrupted, or waits again if it
         never started; the next job that waits gets a fresh process."""
-        while worker.pipe_open and worker.conn.poll():  # a "done" sent just before the end
-            self._receive(worker)
+        with contextlib.suppress(OSError):  # a "done" sent just before the end
+            while worker.pipe_open and worker.conn.poll():
+                self._receive(worker)
         worker.process.join(timeout=STOP_TIMEOUT_S)
         self._running.remove(worker)
         worker.conn.close()

@@ -20,6 +20,12 @@ from server.logs import configure_logging, log_fatal_signals
 log = logging.getLogger(__name__)
 
 
+def worker_name(pid: int) -> str:
+    """The ``worker`` column of the jobs that process ``pid`` runs: the supervisor finds the
+    job of a dead worker by it."""
+    return f"embedded:{pid}"
+
+
 def serve_jobs(
     conn: Connection,
     parent_pid: int,
@@ -41,7 +47,8 @@ def serve_jobs(
         conn.send(("ready", os.getpid()))
         while (job_id := conn.recv()) is not None:
             try:
-                conn.send(("done", job_id, run_job(database_url, job_id)))
+                outcome = run_job(database_url, job_id, worker=worker_name(os.getpid()))
+                conn.send(("done", job_id, outcome))
             except Exception as exc:  # run_job's own database writes failed
                 log.exception("job %s: runner process failed", job_id)
                 conn.send(("failed", job_id, repr(exc)))
