@@ -17,7 +17,7 @@ from starlette.routing import Match
 
 from db.errors import DatabaseNotWritableError, RecordNotFoundError, StaleVersionError
 from server.api.schemas.common import FieldError, Problem, ProblemType
-from server.jobs.runners import JobRunnerUnavailableError
+from server.jobs.errors import JobRunnerUnavailableError
 from server.learning.errors import InvalidInputError, ModelUnavailableError
 from server.services.generalize import NothingToGeneralizeError
 from server.services.jobs import JobConflictError

@@ -30,8 +30,8 @@ from db.engine import Database
 from db.models import JobStatus
 from db.repository.job_recovery import interrupt_job_of_dead_worker, job_status
 from db.repository.jobs import interrupt_running, queued_job_ids
+from server.jobs.errors import JobRunnerUnavailableError
 from server.jobs.exits import describe_exit
-from server.jobs.runners import JobRunnerUnavailableError
 from server.jobs.worker_process import serve_jobs, worker_name
 
 log = logging.getLogger(__name__)

@@ -9,11 +9,6 @@ from db.engine import Database
 from server.settings import Settings
 
 
-class JobRunnerUnavailableError(Exception):
-    """The runner cannot take a job now (stopped, or its queue unreachable): POST /jobs
-    answers 503 and keeps no job it could not hand over."""
-
-
 class JobRunner(Protocol):
     def start(self, database: Database) -> list[int]: ...
 

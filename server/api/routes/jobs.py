@@ -40,7 +40,8 @@ from server.api.schemas.jobs import (
     LearnJobCreate,
     QueryResultPublic,
 )
-from server.jobs.runners import JobRunner, JobRunnerUnavailableError
+from server.jobs.errors import JobRunnerUnavailableError
+from server.jobs.runners import JobRunner
 from server.services import jobs as service
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
