@@ -264,7 +264,7 @@ def _arm(learn: Callable[[], tuple[float, float]], view: ViewProcess | None) -> 
 
 def measure(rounds: int = ROUNDS, repeats: int = REPEATS) -> tuple[list[Arm], list[Arm]]:
     """``rounds`` rounds, each one arm without the view process and one with it."""
-    from server.jobs.embedded import _configure_worker
+    from server.jobs.worker_process import configure_worker
     from server.settings import Settings
 
     with (
@@ -272,7 +272,7 @@ def measure(rounds: int = ROUNDS, repeats: int = REPEATS) -> tuple[list[Arm], li
         ProcessPoolExecutor(
             max_workers=1,
             mp_context=multiprocessing.get_context("spawn"),  # as the embedded runner's
-            initializer=_configure_worker,
+            initializer=configure_worker,
             initargs=(Settings().job_nice, "WARNING", False),
         ) as worker,
     ):

@@ -87,7 +87,8 @@ class EmbeddedRunner:
         self._wake_r = self._wake_w = -1  # a pipe that wakes the supervisor (from start)
         # The supervisor thread's own, never touched elsewhere:
         self._running: list[_Worker] = []
-        self._unrecorded: list[tuple[int, str, str]] = []  # (job, worker, reason) to write
+        # (job, worker, reason, whether a job it never claimed waits again) to write:
+        self._unrecorded: list[tuple[int, str, str, bool]] = []
         self._start_failures = 0
         self._next_start_s = 0.0
         self._last_failure = ""
@@ -240,7 +241,8 @@ class EmbeddedRunner:
             _, job_id, error = message
             reason = f"the worker process (pid {worker.process.pid}) could not write the job's "
             reason += f"progress ({error}); POST .../resume continues it"
-            self._unrecorded.append((job_id, worker.name, reason))
+            # not run again if it is still queued: its claim failed, and would again
+            self._unrecorded.append((job_id, worker.name, reason, False))
             worker.job_id = None
 
     def _bury(self, worker: _Worker) -> None:
@@ -270,14 +272,14 @@ class EmbeddedRunner:
                 log.warning("embedded worker process %d %s while idle", pid, death)
             return
         reason = f"the worker process (pid {pid}) {death}; POST .../resume continues it"
-        self._unrecorded.append((worker.job_id, worker.name, reason))
+        self._unrecorded.append((worker.job_id, worker.name, reason, True))
         self._record_deaths()
 
     def _record_deaths(self) -> None:
         """Write the jobs of dead workers (again, until the database takes it)."""
         assert self._database is not None
         while self._unrecorded:
-            job_id, name, reason = self._unrecorded[0]
+            job_id, name, reason, again = self._unrecorded[0]
             try:
                 with self._database.transaction() as session:
                     interrupted = interrupt_job_of_dead_worker(
@@ -290,7 +292,7 @@ class EmbeddedRunner:
             self._unrecorded.pop(0)
             if interrupted:
                 log.warning("job %s: interrupted: %s", job_id, reason)
-            elif status == JobStatus.QUEUED.value:  # its worker died before claiming it
+            elif again and status == JobStatus.QUEUED.value:  # it died before the claim
                 log.warning("job %s: its worker died before it started; it waits again", job_id)
                 self._waiting.appendleft(job_id)
 

@@ -39,10 +39,7 @@ def serve_jobs(
     # Ctrl+C in a terminal reaches the whole process group: stopping the workers is the
     # service's to do (it terminates them when it stops; they die with it otherwise).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if nice > 0 and hasattr(os, "nice"):
-        os.nice(nice)  # below the API: its requests take the cores first (Settings.job_nice)
-    configure_logging(log_level, json=log_json)  # spawned: no logging until configured
-    log_fatal_signals()
+    configure_worker(nice, log_level, log_json)
     try:
         conn.send(("ready", os.getpid()))
         while (job_id := conn.recv()) is not None:
@@ -54,3 +51,11 @@ def serve_jobs(
                 conn.send(("failed", job_id, repr(exc)))
     except (EOFError, OSError):  # the service closed its end of the pipe
         return
+
+
+def configure_worker(nice: int, log_level: str, log_json: bool) -> None:
+    """A worker's priority and logging (spawned: it has no logging until configured)."""
+    if nice > 0 and hasattr(os, "nice"):
+        os.nice(nice)  # below the API: its requests take the cores first (Settings.job_nice)
+    configure_logging(log_level, json=log_json)  # MuJoCo's warnings included
+    log_fatal_signals()

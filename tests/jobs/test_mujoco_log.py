@@ -18,8 +18,8 @@ import mujoco
 
 mode = sys.argv[1]
 if mode == "worker":  # what the embedded runner's processes start with
-    from server.jobs.embedded import _configure_worker
-    _configure_worker(0, "INFO", False)
+    from server.jobs.worker_process import configure_worker
+    configure_worker(0, "INFO", False)
 elif mode == "api":  # the API process: its first robot loads MuJoCo (no log config)
     import logging
     from server.api.catalog import RobotCatalog
