@@ -29,7 +29,7 @@ from server.api.schemas.jobs import (
     JobsPublic,
     JobStatusName,
 )
-from server.api.schemas.robots import RobotPublic, RobotsPublic
+from server.api.schemas.robots import RobotCreate, RobotPublic, RobotsPublic
 from server.api.schemas.transfer import CmpExport
 from server.client import calls
 from server.client.base import DEFAULT_BASE_URL, DEFAULT_WAIT_S, ClientConfig, reply
@@ -101,6 +101,14 @@ class AsyncCmpdbClient:
 
     async def get_robot(self, robot: str) -> RobotPublic:
         return await self._send(calls.get_robot(robot))
+
+    async def register_robot(self, body: RobotCreate | Mapping[str, Any]) -> RobotPublic:
+        """Register a robot (admin): a zip of its MJCF and meshes, or a Menagerie model."""
+        return await self._send(calls.register_robot(body))
+
+    async def delete_robot(self, robot: str) -> None:
+        """Delete a registered robot (admin); a 409 while CMPs or jobs use it."""
+        return await self._send(calls.delete_robot(robot))
 
     # --- CMPs ---------------------------------------------------------------------------------
 

@@ -27,7 +27,7 @@ from server.api.schemas.jobs import (
     JobsPublic,
     LearnJobCreate,
 )
-from server.api.schemas.robots import RobotPublic, RobotsPublic
+from server.api.schemas.robots import RobotCreate, RobotPublic, RobotsPublic
 from server.api.schemas.transfer import CmpExport
 
 API = "/api/v1"
@@ -37,6 +37,8 @@ OPERATIONS: dict[str, tuple[str, str]] = {
     "ready": ("GET", f"{API}/ready"),
     "list_robots": ("GET", f"{API}/robots"),
     "get_robot": ("GET", f"{API}/robots/{{robot}}"),
+    "register_robot": ("POST", f"{API}/robots"),
+    "delete_robot": ("DELETE", f"{API}/robots/{{robot}}"),
     "create_cmp": ("POST", f"{API}/cmps"),
     "list_cmps": ("GET", f"{API}/cmps"),
     "get_cmp": ("GET", f"{API}/cmps/{{cmp_id}}"),
@@ -127,6 +129,14 @@ def list_robots() -> Call[RobotsPublic]:
 
 def get_robot(robot: str) -> Call[RobotPublic]:
     return Call("get_robot", RobotPublic.model_validate_json, {"robot": robot})
+
+
+def register_robot(body: RobotCreate | Mapping[str, Any]) -> Call[RobotPublic]:
+    return Call("register_robot", RobotPublic.model_validate_json, body=body)
+
+
+def delete_robot(robot: str) -> Call[None]:
+    return Call("delete_robot", _no_content, {"robot": robot})
 
 
 def create_cmp(body: CmpCreate | Mapping[str, Any]) -> Call[CmpPublic]:

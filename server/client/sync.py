@@ -28,7 +28,7 @@ from server.api.schemas.jobs import (
     JobsPublic,
     JobStatusName,
 )
-from server.api.schemas.robots import RobotPublic, RobotsPublic
+from server.api.schemas.robots import RobotCreate, RobotPublic, RobotsPublic
 from server.api.schemas.transfer import CmpExport
 from server.client import calls
 from server.client.base import DEFAULT_BASE_URL, DEFAULT_WAIT_S, ClientConfig, reply
@@ -100,6 +100,14 @@ class CmpdbClient:
 
     def get_robot(self, robot: str) -> RobotPublic:
         return self._send(calls.get_robot(robot))
+
+    def register_robot(self, body: RobotCreate | Mapping[str, Any]) -> RobotPublic:
+        """Register a robot (admin): a zip of its MJCF and meshes, or a Menagerie model."""
+        return self._send(calls.register_robot(body))
+
+    def delete_robot(self, robot: str) -> None:
+        """Delete a registered robot (admin); a 409 while CMPs or jobs use it."""
+        return self._send(calls.delete_robot(robot))
 
     # --- CMPs ---------------------------------------------------------------------------------
 

@@ -4,6 +4,7 @@ API keys and roles, and the async client."""
 from __future__ import annotations
 
 import asyncio
+import base64
 import inspect
 
 import httpx
@@ -13,6 +14,7 @@ from db.models import Role
 from server.api.main import create_app
 from server.api.schemas.access import KeyCreate
 from server.api.schemas.cmps import CmpCreate, CmpUpdate
+from server.api.schemas.robots import RobotCreate
 from server.client import (
     OPERATIONS,
     AsyncCmpdbClient,
@@ -29,6 +31,7 @@ from server.client import (
 )
 from server.settings import Settings
 from tests.client.conftest import Service
+from tests.robot_models import HOME, tiny_arm_zip
 from tests.utils import cmp_create_body, free_port
 
 
@@ -94,6 +97,24 @@ def test_export_import_round_trip_trajectory_and_robots(client: CmpdbClient) -> 
         client.get_robot("no_such_robot")
     assert client.health().status == "ok"
     assert client.ready().status == "ready"
+
+
+def test_register_and_delete_a_robot(service: Service, client: CmpdbClient) -> None:
+    zipped = base64.b64encode(tiny_arm_zip())  # the schema's field takes base64, as JSON does
+    body = RobotCreate(name="client_tiny", model_zip=zipped, ee_site="tool", home_qpos=list(HOME))
+    with service.client(Role.WRITER) as writer, pytest.raises(Forbidden):
+        writer.register_robot(body)  # registering is for admins
+    robot = client.register_robot(body)
+    assert (robot.name, robot.dof, robot.source) == ("client_tiny", 4, "mjcf")
+    assert client.get_robot("client_tiny").model_sha256 == robot.model_sha256
+    with pytest.raises(Invalid) as again:
+        client.register_robot(body.model_copy(update={"name": "bad name!"}))
+    assert "name" in again.value.detail
+    client.delete_robot("client_tiny")
+    with pytest.raises(NotFound):
+        client.get_robot("client_tiny")
+    with pytest.raises(NotFound):
+        client.delete_robot("client_tiny")
 
 
 def test_invalid_names_the_bad_field(client: CmpdbClient) -> None:
