@@ -17,6 +17,7 @@ RESULTS = Path(__file__).parent / "results" / "latest.json"
 #: Suite modules under bench/, each with ``run() -> dict[str, float]``.
 SUITES: list[str] = [
     "simulation",
+    "dmp_fit",
     "learning_matrix",
     "workspace",
     "gpr",
