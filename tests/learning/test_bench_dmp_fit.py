@@ -20,7 +20,7 @@ def test_the_deviation_is_the_largest_distance_inside_the_movement() -> None:
 def test_the_fits_share_the_noisy_samples_and_report_the_worst_seed() -> None:
     path = PATHS[0]
     t1, y1 = sampled(path, 100.0, 0.5, 0)
-    t2, y2 = sampled(path, 100.0, 0.5, 0)
+    _t2, y2 = sampled(path, 100.0, 0.5, 0)
     np.testing.assert_array_equal(y1, y2)  # one draw per (path, rate, noise, seed)
     noise = y1 - path.clean(t1)
     assert np.sqrt(np.mean(noise**2)) == pytest.approx(0.5e-3, rel=0.15)
