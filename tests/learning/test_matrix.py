@@ -102,3 +102,29 @@ def test_demonstration_sampling_never_reaches_the_simulation() -> None:
     with make_engine(robot) as engine, pytest.raises(InvalidInputError) as info:
         engine.execute([coarse], [coarse.zero_tp(robot.dof)])
     assert info.value.field == "plan.dt_s"
+
+
+def test_two_disagreeing_demonstrations_are_one_centimetre_apart() -> None:
+    home = load_robot("coman_arm").home_ee_position_m()
+    for movement in (m for m in movements() if m.disagree_m > 0.0):
+        (t_a, y_a), (t_b, y_b) = movement.demonstrations(home)
+        assert t_a[-1] == pytest.approx(0.9 * movement.duration_s)
+        assert t_b[-1] == pytest.approx(1.1 * movement.duration_s)
+        # At mid-time (aligned): 1 cm apart, up to the noise of both samples.
+        gap = np.linalg.norm(y_a[t_a.size // 2] - y_b[t_b.size // 2])
+        assert gap == pytest.approx(movement.disagree_m, abs=5 * max(movement.noise_m, 1e-4))
+
+
+@pytest.mark.parametrize("name", ["coman_arm", "iiwa14"])
+def test_noisy_and_disagreeing_demonstrations_converge(name: str) -> None:
+    """The rows of recordings with 0.2-1 mm of noise and of two demonstrations 1 cm apart,
+    learned with the defaults. Measured: coman_arm 3-6 executions, iiwa14 3 each."""
+    robot = load_robot(name) if name == "coman_arm" else iiwa_or_skip()
+    chosen = [m for m in movements() if m.noise_m > 0.0 or m.disagree_m > 0.0]
+    assert len(chosen) == 5
+    for row in run_matrix(robot, chosen):
+        result = row.result
+        assert result.converged, f"{row.movement.name}: {result.stop_reason}"
+        assert result.executions <= MAX_EXECUTIONS[name], row.movement.name
+        assert result.final.mean_error_m < 1e-3  # e_c: 1 mm mean, TP fixed
+        assert result.trace[0].mean_error_m > 2.5e-3  # it had something to learn
