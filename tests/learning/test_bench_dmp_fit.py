@@ -2,10 +2,20 @@
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 
-from bench.dmp_fit import PATHS, classic, max_deviation_mm, measure, ours, sampled
+from bench.dmp_fit import (
+    PATHS,
+    classic,
+    max_deviation_mm,
+    measure,
+    movement_primitives_fit,
+    ours,
+    sampled,
+)
 
 
 def test_the_deviation_is_the_largest_distance_inside_the_movement() -> None:
@@ -29,3 +39,9 @@ def test_the_fits_share_the_noisy_samples_and_report_the_worst_seed() -> None:
     assert worst["ours"] is not None and worst["classic"] is not None
     # Measured 0.82 mm (ours) and 8.7 mm (the classic fit) on this case.
     assert worst["ours"] < 2.0 < worst["classic"]
+
+
+def test_without_movement_primitives_the_suite_says_so(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "movement_primitives", None)  # import fails
+    fit, said = movement_primitives_fit()
+    assert fit is None and said.startswith("unavailable: ")
