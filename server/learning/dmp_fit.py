@@ -25,7 +25,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 from server.learning.basis import RbfBasis
 from server.learning.dmp_dynamics import Transition
@@ -208,5 +207,8 @@ def savitzky_golay(t_s: FloatArray, y_m: FloatArray, window_s: float) -> FloatAr
         raise InvalidInputError(
             "smoothing", f"a window of {window_s:g} s is longer than the demonstration"
         )
+    # imported here: the DMP itself needs numpy only, and cmpdb.runtime loads it on a robot
+    from scipy.signal import savgol_filter
+
     smooth = savgol_filter(uniform, length, polyorder=2, axis=0, mode="interp")
     return np.stack([np.interp(t_s, grid, smooth[:, d]) for d in range(y_m.shape[1])], axis=1)

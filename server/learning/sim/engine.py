@@ -27,6 +27,7 @@ from server.learning.rls import RecursiveRegression
 from server.learning.sim.plan import ExecutionPlan
 from server.learning.sim.plant import ImpedancePlant
 from server.learning.sim.record import ExecutionRecord
+from server.learning.sim.step_log import RecordingStepper, StepLog
 from server.learning.sim.steppers import BatchStepper, LoopStepper, Stepper
 from server.learning.tp import TorquePrimitive
 
@@ -51,6 +52,9 @@ class PerStepEngine:
     give, and no weight of a learning movement grows past its joint's limit, so eq. 10 cannot
     integrate torque that will never be applied (docs/decisions/anti-windup.md). Without
     saturation it is the paper's method, bit for bit; False: eq. 10 as written, always.
+
+    ``step_log``: record every step's observation and command there (``sim/step_log.py``;
+    off by default, and the loop's code is the same either way).
     """
 
     def __init__(
@@ -62,6 +66,7 @@ class PerStepEngine:
         backend: str = "batch",
         learn_in_contact: bool = True,
         anti_windup: bool = True,
+        step_log: StepLog | None = None,
     ) -> None:
         if backend not in BACKENDS:
             raise InvalidInputError("backend", f"must be one of {BACKENDS}, got {backend!r}")
@@ -83,6 +88,7 @@ class PerStepEngine:
         self.backend = backend
         self.learn_in_contact = bool(learn_in_contact)
         self.anti_windup = bool(anti_windup)
+        self.step_log = step_log
         self._steppers: dict[int, Stepper] = {}
 
     def close(self) -> None:
@@ -143,11 +149,15 @@ class PerStepEngine:
 
     def _stepper(self, nsim: int) -> Stepper:
         if nsim not in self._steppers:
+            stepper: Stepper
             if self.backend == "batch":
                 batch = Batch(self.plant.model, nsim, self.nthread, persistent=True)
-                self._steppers[nsim] = BatchStepper(self.plant, batch)
+                stepper = BatchStepper(self.plant, batch)
             else:
-                self._steppers[nsim] = LoopStepper(self.plant, nsim)
+                stepper = LoopStepper(self.plant, nsim)
+            if self.step_log is not None:
+                stepper = RecordingStepper(stepper, self.step_log)
+            self._steppers[nsim] = stepper
         return self._steppers[nsim]
 
     def _run_group(

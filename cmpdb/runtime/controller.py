@@ -1,0 +1,357 @@
+"""The robot-side controller: eq. 7 with the TP's feedforward, and eq. 10-13 at every step.
+
+Per control step, from t, p, p_dot, J, q and q_dot of the robot (positions in the DMP's frame,
+the robot's base frame):
+
+    e = p_d(t) - p,  e_dot = p_dot_d(t) - p_dot
+    tau_u = J^T (K_p e + K_d e_dot + K_i e_ddot) + N (-K_n q_dot + K_q (q_0 - q)) + tau_f(s)  (7)
+    tau_f(s) = sum_i psi_i(s) w_i / sum_i psi_i(s)                                        (8)
+    eps = J^T (alpha_t e + beta_t e_dot)                                                  (13)
+    Q_i <- lambda Q_i + psi_i,  P_i = 1 / Q_i                                             (11)
+    w_ij <- w_ij + psi_i P_i eps_j                                                        (10)
+
+the same numbers as the simulated engine (server/learning/sim/engine.py, its ``ImpedanceLaw``
+and ``RecursiveRegression``), in the same order: tau_f from the weights before the update,
+the command clipped to the motors, and the engine's anti-windup (docs/decisions/
+anti-windup.md). Eq. 11 is kept in its reciprocal Q = 1/P, the form rls.py derives its
+closed-form schedule from; it is stepped here because a robot's clock, not a plan, decides
+which times come. The weights and Q carry over from one execution to the next, as in the
+learner.
+
+Each step runs a few numpy calls on arrays of M and N entries, and Python arithmetic on the
+3-vectors, whose numpy calls would cost more than their work: about 30 us for 7 joints and 30
+bases (``make bench``: ``runtime_step_us``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from cmpdb.runtime.errors import NonFiniteInputError, WatchdogTripped
+from cmpdb.runtime.export import read_export
+from cmpdb.runtime.gains import RuntimeGains
+from cmpdb.runtime.reference import Reference
+from server.learning.dmp import Dmp
+from server.learning.errors import DivergenceError, InvalidInputError
+from server.learning.tp import ALPHA_S, TorquePrimitive
+from server.learning.validation import FloatArray, finite_array, positive
+
+#: Damping of J J^T in the null-space projector [m^2]: impedance.PINV_DAMPING_M2, whose
+#: module loads MuJoCo (a test keeps them equal).
+PINV_DAMPING_M2 = 1e-6
+#: The watchdog's default bound on ||p_d - p|| [m]. Why: 3x the largest error of a first
+#: execution (zero TP) measured on the catalogue's arms (tests/runtime), so only a runaway
+#: or a wrong frame trips it.
+DEFAULT_MAX_ERROR_M = 0.1
+#: The arguments of ``step`` in order, as errors name them.
+ARGUMENTS = ("t_s", "p_m", "p_dot_m_s", "J", "q_rad", "q_dot_rad_s")
+
+
+class CmpRuntime:
+    """One CMP on one robot of M motors, step by step. Not thread-safe: one control loop.
+
+    ``dmp``: the desired motion; ``tau_max_nm`` Shape (M,): the motors' limits [N m];
+    ``gains``: eq. 7, 11 and 13; ``w0_nm`` Shape (M, N): the TP's weights to start from
+    (zeros by default); ``dt_s``: the control period the DMP is sampled at (the engine's
+    timestep); ``learn``: apply eq. 10-13 at every step; ``max_error_m``: the watchdog's
+    bound on ||e|| [m]; ``q_rest_rad`` Shape (M,): q_0 of the posture spring (default: q
+    at the first step of each execution, where the engine's q_0 is too).
+    """
+
+    def __init__(
+        self,
+        dmp: Dmp,
+        *,
+        tau_max_nm: ArrayLike,
+        gains: RuntimeGains,
+        w0_nm: ArrayLike | None = None,
+        n_basis: int = 30,
+        alpha_s: float = ALPHA_S,
+        dt_s: float = 1e-3,
+        learn: bool = True,
+        max_error_m: float = DEFAULT_MAX_ERROR_M,
+        q_rest_rad: ArrayLike | None = None,
+    ) -> None:
+        limit = finite_array("tau_max_nm", tau_max_nm, (None,))
+        if limit.size < 1 or np.any(limit <= 0.0):
+            raise InvalidInputError("tau_max_nm", "needs one limit > 0 per motor")
+        M = limit.size
+        self.reference = Reference(dmp, dt_s, n_basis, alpha_s)
+        N = self.reference.basis.n_basis
+        w0 = np.zeros((M, N)) if w0_nm is None else finite_array("w0_nm", w0_nm, (M, N))
+        self.gains = gains
+        self.learn = bool(learn)
+        self.max_error_m = positive("max_error_m", max_error_m)
+        self.alpha_s = float(alpha_s)
+        self.tau_max_nm = limit
+        self._neg_limit = -limit
+        self._limit_w = limit[:, None]  # (M, 1): no weight of joint j past its limit
+        self._neg_limit_w = -self._limit_w
+        self._W = np.array(w0, dtype=np.float64)  # (M, N), updated in place
+        self._Q = np.full(N, 1.0 / gains.p0)  # (N,): 1 / P of eq. 11, shared by the joints
+        # Q_i <- a_i Q_i + b_i per step: a = lambda where the basis is active, else 1
+        self._decay = np.where(self.reference.rls_psi > 0.0, gains.lam, 1.0)
+        self._fixed_q_rest = (
+            None if q_rest_rad is None else finite_array("q_rest_rad", q_rest_rad, (M,))
+        )
+        # q and q_dot enter eq. 7 only through its null-space term: check them apart
+        self._screen_q = not gains.has_nullspace_term or gains.kq_nm_per_rad == 0.0
+        self.new_execution()
+
+    @classmethod
+    def from_export(
+        cls, source: Any, *, tau_max_nm: ArrayLike, gains: RuntimeGains | None = None, **kwargs: Any
+    ) -> CmpRuntime:
+        """The CMP of an export (a dict, JSON text or a file's path): its DMP, TP weights and
+        gains record; ``gains`` replaces the record (needed for an untrained CMP). Other
+        arguments as the constructor's."""
+        cmp = read_export(source)
+        if gains is None:
+            if cmp.gains is None:
+                raise InvalidInputError("gains", "the CMP has no gains record: give gains=")
+            gains = RuntimeGains.from_record(cmp.gains)
+        if cmp.tp is not None:
+            if not math.isclose(cmp.tp.tau_s, cmp.dmp.tau_s):
+                raise InvalidInputError(
+                    "tp.tau_s", f"{cmp.tp.tau_s} s, the DMP's is {cmp.dmp.tau_s} s"
+                )
+            kwargs.setdefault("w0_nm", cmp.tp.w)
+            kwargs.setdefault("n_basis", cmp.tp.n_basis)
+            kwargs.setdefault("alpha_s", cmp.tp.alpha_s)
+        return cls(cmp.dmp, tau_max_nm=tau_max_nm, gains=gains, **kwargs)
+
+    # -- the execution -------------------------------------------------------------------
+
+    def new_execution(self) -> None:
+        """Start the next execution at t = 0; the weights and covariances carry over."""
+        self._t_prev = -math.inf
+        self._p_dot_prev = [0.0, 0.0, 0.0]  # the engine's p_dot before step 0: at rest
+        self._q_rest = self._fixed_q_rest
+        self._kq_q_rest = (
+            None if self._q_rest is None else self.gains.kq_nm_per_rad * self._q_rest
+        )
+        self._trip: WatchdogTripped | None = None
+        self._finished = False
+        self.e_p_m = 0.0  # eq. 14 so far: sum of ||e|| over the steps within the execution
+        self.steps = 0  # steps within the execution (at most L)
+        self.max_seen_error_m = 0.0
+
+    @property
+    def state(self) -> str:
+        """``ready`` (no step yet), ``running``, ``finished`` (past the last of the L steps:
+        holding the goal, not learning) or ``tripped`` (ended by the watchdog)."""
+        if self._trip is not None:
+            return "tripped"
+        if self._finished:
+            return "finished"
+        return "ready" if self._t_prev == -math.inf else "running"
+
+    @property
+    def n_steps(self) -> int:
+        """L of eq. 14: the steps of one execution at the control period."""
+        return self.reference.n_steps
+
+    @property
+    def w_nm(self) -> FloatArray:
+        """The TP's weights now, Shape (M, N) [N m] (a copy)."""
+        return self._W.copy()
+
+    @property
+    def P(self) -> FloatArray:
+        """Eq. 11's covariance per basis now, Shape (N,) (shared by the joints)."""
+        return np.asarray(1.0 / self._Q)
+
+    def torque_primitive(self) -> TorquePrimitive:
+        """The TP with the weights now (eq. 8), for the DMP's duration."""
+        return TorquePrimitive(w=self.w_nm, tau_s=self.reference.tau_s, alpha_s=self.alpha_s)
+
+    # -- one control step ----------------------------------------------------------------
+
+    def step(
+        self,
+        t_s: float,
+        p_m: ArrayLike,
+        p_dot_m_s: ArrayLike,
+        J: ArrayLike,
+        q_rad: ArrayLike,
+        q_dot_rad_s: ArrayLike,
+    ) -> FloatArray:
+        """tau_u of eq. 7 with tau_f(s(t)), clipped to the motors, Shape (M,) [N m]; learning,
+        eq. 10-13 update the weights after it (the next step's tau_f).
+
+        ``t_s`` [s] since the execution started, increasing; ``p_m`` Shape (3,) [m] and
+        ``p_dot_m_s`` Shape (3,) [m/s] the end effector in the DMP's frame; ``J`` Shape (3, M)
+        [m/rad] its position Jacobian in that frame; ``q_rad``, ``q_dot_rad_s`` Shape (M,).
+        Raises NonFiniteInputError naming a NaN or Inf argument, WatchdogTripped when ||e||
+        passes ``max_error_m`` (and at every step after it, until ``new_execution``).
+        Nothing changes when it raises.
+        """
+        if self._trip is not None:
+            raise self._trip
+        t = float(t_s)
+        if not t > self._t_prev:  # also refuses NaN
+            self._time_error(t_s)
+        M = self._W.shape[0]
+        p = np.asarray(p_m, dtype=np.float64)
+        v = np.asarray(p_dot_m_s, dtype=np.float64)
+        Jm = np.asarray(J, dtype=np.float64)
+        q = np.asarray(q_rad, dtype=np.float64)
+        qd = np.asarray(q_dot_rad_s, dtype=np.float64)
+        if p.shape != (3,) or v.shape != (3,) or Jm.shape != (3, M) or q.shape != (M,) or (
+            qd.shape != (M,)
+        ):
+            self._shape_error(p, v, Jm, q, qd)
+        ref = self.reference
+        k, f = ref.locate(t)
+        within = k < ref.n_steps and (f == 0.0 or k + 1 < ref.n_steps)
+        if not within:  # past the last step: hold its position, the TP at s(t), no learning
+            row = ref.desired[-1].tolist()
+            row[3:] = [0.0] * 6
+            psi_n, psi = ref.bases_at(t)
+        elif f == 0.0:
+            row = ref.desired[k].tolist()
+            psi_n, psi = ref.psi_normalized[k], ref.rls_psi[k]
+        else:
+            row = ref.desired_between(k, f).tolist()
+            psi_n, psi = ref.bases_at(t)
+        g = self.gains
+        px, py, pz = p.tolist()
+        vx, vy, vz = v.tolist()
+        ex, ey, ez = row[0] - px, row[1] - py, row[2] - pz
+        edx, edy, edz = row[3] - vx, row[4] - vy, row[5] - vz
+        if not math.isfinite(ex + ey + ez + edx + edy + edz):  # NaN or Inf in p or p_dot
+            self._non_finite(t_s, p_m, p_dot_m_s, J, q_rad, q_dot_rad_s)
+        error = math.sqrt(ex * ex + ey * ey + ez * ez)
+        kp, kd = g.kp_n_per_m, g.kd_ns_per_m
+        force = [kp * ex + kd * edx, kp * ey + kd * edy, kp * ez + kd * edz]
+        if g.ki != 0.0:  # the acceleration of this step is not known before its torque
+            prev, rate = self._p_dot_prev, 1.0 / ref.dt_s
+            for i, (vi, ai) in enumerate(zip((vx, vy, vz), row[6:9], strict=True)):
+                force[i] += g.ki * (ai - (vi - prev[i]) * rate)
+        tau_0 = None
+        if g.has_nullspace_term:  # N tau_0 = tau_0 - J^T (J J^T + d I)^-1 J tau_0
+            tau_0 = self._posture_torque(q, qd)
+            y = _damped_solve((Jm @ Jm.T).tolist(), (Jm @ tau_0).tolist())
+            force = [force[0] - y[0], force[1] - y[1], force[2] - y[2]]  # J^T folded in
+        if self._screen_q and not math.isfinite(float(q @ q) + float(qd @ qd)):
+            self._non_finite(t_s, p_m, p_dot_m_s, J, q_rad, q_dot_rad_s)  # unused by eq. 7
+        a, b = g.alpha_t, g.beta_t
+        forces = np.array([force, [a * ex + b * edx, a * ey + b * edy, a * ez + b * edz]])
+        both = forces @ Jm  # (2, M): J^T of eq. 7's force and of eq. 13's, one product
+        tau = both[0] + self._W @ psi_n  # eq. 7 + eq. 8 with w(k)
+        if tau_0 is not None:
+            tau += tau_0
+        eps = both[1]
+        if not math.isfinite(float(tau @ tau) + float(eps @ eps)):
+            self._non_finite(t_s, p_m, p_dot_m_s, J, q_rad, q_dot_rad_s)
+            raise DivergenceError(
+                "the command of eq. 7 is not finite for finite inputs: they are beyond the "
+                "range of float64 arithmetic"
+            )
+        if within and error > self.max_error_m:
+            self._trip = WatchdogTripped(error, self.max_error_m, t)
+            raise self._trip
+        over = np.abs(tau) > self.tau_max_nm
+        saturated = bool(over.any())
+        if self.learn and within:
+            self._learn(k if f == 0.0 else -1, psi, eps, tau, over, saturated)
+        # commit: nothing above changed the state before this point except the weights
+        self._t_prev = t
+        self._p_dot_prev = [vx, vy, vz]
+        if self._q_rest is None and g.kq_nm_per_rad != 0.0:  # the engine's q_0
+            self._q_rest = q.copy()
+            self._kq_q_rest = g.kq_nm_per_rad * self._q_rest
+        if within:
+            self.steps += 1
+            self.e_p_m += error
+            self.max_seen_error_m = max(self.max_seen_error_m, error)
+        else:
+            self._finished = True
+        if saturated:  # what the motors apply (the engine's ctrlrange clamps the same)
+            return np.asarray(np.minimum(np.maximum(tau, self._neg_limit), self.tau_max_nm))
+        return np.asarray(tau)
+
+    def _posture_torque(self, q: FloatArray, qd: FloatArray) -> FloatArray:
+        """tau_0 = -K_n q_dot + K_q (q_0 - q), the torque eq. 7 projects on the null space;
+        q_0 is the first step's q (the spring's term is 0 there) unless given."""
+        g = self.gains
+        tau_0 = -g.kn_nms_per_rad * qd
+        if self._kq_q_rest is not None:
+            tau_0 += self._kq_q_rest - g.kq_nm_per_rad * q
+        elif g.kq_nm_per_rad != 0.0:
+            tau_0 += 0.0 * q  # NaN or Inf in q reaches the command's check
+        return tau_0
+
+    def _learn(
+        self,
+        k: int,
+        psi: FloatArray,
+        eps: FloatArray,
+        tau: FloatArray,
+        over: np.ndarray,
+        saturated: bool,
+    ) -> None:
+        """Eq. 10-11 for step ``k`` (-1: off the grid) with the basis ``psi`` (0 where
+        inactive), after the anti-windup of the engine."""
+        g = self.gains
+        if g.anti_windup and saturated:  # none of the push a saturated motor cannot give
+            eps = np.where(over & (eps * tau > 0.0), 0.0, eps)
+        Q = self._Q
+        Q *= self._decay[k] if k >= 0 else np.where(psi > 0.0, g.lam, 1.0)
+        Q += psi
+        self._W += np.multiply.outer(eps, psi / Q)  # eq. 10: w += psi P(k+1) eps
+        if g.anti_windup:  # no weight past its motor's limit
+            np.minimum(self._W, self._limit_w, out=self._W)
+            np.maximum(self._W, self._neg_limit_w, out=self._W)
+
+    # -- errors ----------------------------------------------------------------------------
+
+    def _time_error(self, t_s: Any) -> None:
+        if not math.isfinite(float(t_s)):
+            raise NonFiniteInputError("t_s")
+        if float(t_s) < 0.0:
+            raise InvalidInputError("t_s", f"must be >= 0 (since the execution began), got {t_s}")
+        raise InvalidInputError(
+            "t_s",
+            f"must increase: {t_s} after {self._t_prev}; new_execution() starts again at 0",
+        )
+
+    def _shape_error(self, *arrays: FloatArray) -> None:
+        M = self._W.shape[0]
+        for name, array, shape in zip(
+            ARGUMENTS[1:], arrays, ((3,), (3,), (3, M), (M,), (M,)), strict=True
+        ):
+            if array.shape != shape:
+                raise InvalidInputError(name, f"expected shape {shape}, got {array.shape}")
+
+    def _non_finite(self, *values: Any) -> None:
+        """Raise NonFiniteInputError for the first argument holding NaN or Inf, if any."""
+        for name, value in zip(ARGUMENTS, values, strict=True):
+            if not np.all(np.isfinite(np.asarray(value, dtype=np.float64))):
+                raise NonFiniteInputError(name)
+
+
+def _damped_solve(A: list[list[float]], r: list[float]) -> list[float]:
+    """y = (A + d I)^-1 r for the symmetric 3x3 A = J J^T, by its adjugate: a third of
+    np.linalg.solve's cost on one 3x3 system here. With the damping d the condition number
+    stays below |J|^2 / d, so the result matches LU's to about 1e-10 relative."""
+    d = PINV_DAMPING_M2
+    a00, a01, a02 = A[0][0] + d, A[0][1], A[0][2]
+    a11, a12, a22 = A[1][1] + d, A[1][2], A[2][2] + d
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    c11 = a00 * a22 - a02 * a02
+    c12 = a01 * a02 - a00 * a12
+    c22 = a00 * a11 - a01 * a01
+    inv_det = 1.0 / (a00 * c00 + a01 * c01 + a02 * c02)
+    r0, r1, r2 = r
+    return [
+        (c00 * r0 + c01 * r1 + c02 * r2) * inv_det,
+        (c01 * r0 + c11 * r1 + c12 * r2) * inv_det,
+        (c02 * r0 + c12 * r1 + c22 * r2) * inv_det,
+    ]
