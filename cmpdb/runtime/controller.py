@@ -34,15 +34,13 @@ from numpy.typing import ArrayLike
 from cmpdb.runtime.errors import NonFiniteInputError, WatchdogTripped
 from cmpdb.runtime.export import read_export
 from cmpdb.runtime.gains import RuntimeGains
+from cmpdb.runtime.nullspace import damped_solve
 from cmpdb.runtime.reference import Reference
 from server.learning.dmp import Dmp
 from server.learning.errors import DivergenceError, InvalidInputError
 from server.learning.tp import ALPHA_S, TorquePrimitive
 from server.learning.validation import FloatArray, finite_array, positive
 
-#: Damping of J J^T in the null-space projector [m^2]: impedance.PINV_DAMPING_M2, whose
-#: module loads MuJoCo (a test keeps them equal).
-PINV_DAMPING_M2 = 1e-6
 #: The watchdog's default bound on ||p_d - p|| [m]. Why: 3x the largest error of a first
 #: execution (zero TP) measured on the catalogue's arms (tests/runtime), so only a runaway
 #: or a wrong frame trips it.
@@ -98,8 +96,11 @@ class CmpRuntime:
         self._fixed_q_rest = (
             None if q_rest_rad is None else finite_array("q_rest_rad", q_rest_rad, (M,))
         )
+        self._nullspace = gains.has_nullspace_term
         # q and q_dot enter eq. 7 only through its null-space term: check them apart
-        self._screen_q = not gains.has_nullspace_term or gains.kq_nm_per_rad == 0.0
+        self._screen_q = not self._nullspace or gains.kq_nm_per_rad == 0.0
+        self._limit_list = limit.tolist()
+        self._forces = np.empty((2, 3))  # eq. 7's and eq. 13's task-space forces [N]
         self.new_execution()
 
     @classmethod
@@ -129,10 +130,10 @@ class CmpRuntime:
     def new_execution(self) -> None:
         """Start the next execution at t = 0; the weights and covariances carry over."""
         self._t_prev = -math.inf
-        self._p_dot_prev = [0.0, 0.0, 0.0]  # the engine's p_dot before step 0: at rest
+        self._p_dot_prev = (0.0, 0.0, 0.0)  # the engine's p_dot before step 0: at rest
         self._q_rest = self._fixed_q_rest
         self._kq_q_rest = (
-            None if self._q_rest is None else self.gains.kq_nm_per_rad * self._q_rest
+            None if self._q_rest is None else (self.gains.kq_nm_per_rad * self._q_rest).tolist()
         )
         self._trip: WatchdogTripped | None = None
         self._finished = False
@@ -227,83 +228,82 @@ class CmpRuntime:
             self._non_finite(t_s, p_m, p_dot_m_s, J, q_rad, q_dot_rad_s)
         error = math.sqrt(ex * ex + ey * ey + ez * ez)
         kp, kd = g.kp_n_per_m, g.kd_ns_per_m
-        force = [kp * ex + kd * edx, kp * ey + kd * edy, kp * ez + kd * edz]
+        fx, fy, fz = kp * ex + kd * edx, kp * ey + kd * edy, kp * ez + kd * edz
         if g.ki != 0.0:  # the acceleration of this step is not known before its torque
-            prev, rate = self._p_dot_prev, 1.0 / ref.dt_s
-            for i, (vi, ai) in enumerate(zip((vx, vy, vz), row[6:9], strict=True)):
-                force[i] += g.ki * (ai - (vi - prev[i]) * rate)
+            (ax, ay, az), (ux, uy, uz), rate = row[6:9], self._p_dot_prev, 1.0 / ref.dt_s
+            fx += g.ki * (ax - (vx - ux) * rate)
+            fy += g.ki * (ay - (vy - uy) * rate)
+            fz += g.ki * (az - (vz - uz) * rate)
+        ql, qdl = q.tolist(), qd.tolist()
         tau_0 = None
-        if g.has_nullspace_term:  # N tau_0 = tau_0 - J^T (J J^T + d I)^-1 J tau_0
-            tau_0 = self._posture_torque(q, qd)
-            y = _damped_solve((Jm @ Jm.T).tolist(), (Jm @ tau_0).tolist())
-            force = [force[0] - y[0], force[1] - y[1], force[2] - y[2]]  # J^T folded in
-        if self._screen_q and not math.isfinite(float(q @ q) + float(qd @ qd)):
-            self._non_finite(t_s, p_m, p_dot_m_s, J, q_rad, q_dot_rad_s)  # unused by eq. 7
+        if self._nullspace:  # N tau_0 = tau_0 - J^T (J J^T + d I)^-1 J tau_0
+            # tau_0 = -K_n q_dot + K_q (q_0 - q); on lists: 7 entries cost less than 3 ufuncs
+            kn, kq = g.kn_nms_per_rad, g.kq_nm_per_rad
+            if self._kq_q_rest is not None:
+                tau_0 = np.array(
+                    [c - kq * a - kn * b for c, a, b in zip(self._kq_q_rest, ql, qdl, strict=True)]
+                )
+            else:  # q_0 is this q: the spring adds 0 (0 q carries a NaN in q to the check)
+                tau_0 = np.array([0.0 * a - kn * b for a, b in zip(ql, qdl, strict=True)])
+            yx, yy, yz = damped_solve(Jm.dot(Jm.T).tolist(), Jm.dot(tau_0).tolist())
+            fx, fy, fz = fx - yx, fy - yy, fz - yz  # eq. 7's J^T folded into the force
+        if self._screen_q and not math.isfinite(sum(ql) + sum(qdl)):  # unused by eq. 7
+            self._non_finite(t_s, p_m, p_dot_m_s, J, q_rad, q_dot_rad_s)
         a, b = g.alpha_t, g.beta_t
-        forces = np.array([force, [a * ex + b * edx, a * ey + b * edy, a * ez + b * edz]])
-        both = forces @ Jm  # (2, M): J^T of eq. 7's force and of eq. 13's, one product
-        tau = both[0] + self._W @ psi_n  # eq. 7 + eq. 8 with w(k)
+        forces = self._forces
+        forces[0] = fx, fy, fz
+        forces[1] = a * ex + b * edx, a * ey + b * edy, a * ez + b * edz  # eq. 13's force
+        both = forces.dot(Jm)  # (2, M): J^T of eq. 7's force and of eq. 13's, one product
+        tau = both[0]
+        tau += self._W.dot(psi_n)  # eq. 8 with w(k)
         if tau_0 is not None:
             tau += tau_0
         eps = both[1]
-        if not math.isfinite(float(tau @ tau) + float(eps @ eps)):
+        flat = both.reshape(-1)  # tau and eps
+        if not math.isfinite(flat.dot(flat)):
             self._non_finite(t_s, p_m, p_dot_m_s, J, q_rad, q_dot_rad_s)
-            raise DivergenceError(
-                "the command of eq. 7 is not finite for finite inputs: they are beyond the "
-                "range of float64 arithmetic"
-            )
+            if not np.all(np.isfinite(flat)):
+                raise DivergenceError(
+                    "the command of eq. 7 is not finite for finite inputs: they are beyond "
+                    "the range of float64 arithmetic"
+                )
         if within and error > self.max_error_m:
             self._trip = WatchdogTripped(error, self.max_error_m, t)
             raise self._trip
-        over = np.abs(tau) > self.tau_max_nm
-        saturated = bool(over.any())
+        saturated = any(
+            abs(x) > limit for x, limit in zip(tau.tolist(), self._limit_list, strict=True)
+        )
         if self.learn and within:
-            self._learn(k if f == 0.0 else -1, psi, eps, tau, over, saturated)
+            self._learn(k if f == 0.0 else -1, psi, eps, tau, saturated)
         # commit: nothing above changed the state before this point except the weights
         self._t_prev = t
-        self._p_dot_prev = [vx, vy, vz]
+        self._p_dot_prev = (vx, vy, vz)
         if self._q_rest is None and g.kq_nm_per_rad != 0.0:  # the engine's q_0
             self._q_rest = q.copy()
-            self._kq_q_rest = g.kq_nm_per_rad * self._q_rest
+            self._kq_q_rest = (g.kq_nm_per_rad * self._q_rest).tolist()
         if within:
             self.steps += 1
             self.e_p_m += error
-            self.max_seen_error_m = max(self.max_seen_error_m, error)
+            if error > self.max_seen_error_m:
+                self.max_seen_error_m = error
         else:
             self._finished = True
         if saturated:  # what the motors apply (the engine's ctrlrange clamps the same)
             return np.asarray(np.minimum(np.maximum(tau, self._neg_limit), self.tau_max_nm))
-        return np.asarray(tau)
-
-    def _posture_torque(self, q: FloatArray, qd: FloatArray) -> FloatArray:
-        """tau_0 = -K_n q_dot + K_q (q_0 - q), the torque eq. 7 projects on the null space;
-        q_0 is the first step's q (the spring's term is 0 there) unless given."""
-        g = self.gains
-        tau_0 = -g.kn_nms_per_rad * qd
-        if self._kq_q_rest is not None:
-            tau_0 += self._kq_q_rest - g.kq_nm_per_rad * q
-        elif g.kq_nm_per_rad != 0.0:
-            tau_0 += 0.0 * q  # NaN or Inf in q reaches the command's check
-        return tau_0
+        return tau
 
     def _learn(
-        self,
-        k: int,
-        psi: FloatArray,
-        eps: FloatArray,
-        tau: FloatArray,
-        over: np.ndarray,
-        saturated: bool,
+        self, k: int, psi: FloatArray, eps: FloatArray, tau: FloatArray, saturated: bool
     ) -> None:
         """Eq. 10-11 for step ``k`` (-1: off the grid) with the basis ``psi`` (0 where
         inactive), after the anti-windup of the engine."""
         g = self.gains
         if g.anti_windup and saturated:  # none of the push a saturated motor cannot give
-            eps = np.where(over & (eps * tau > 0.0), 0.0, eps)
+            eps = np.where((np.abs(tau) > self.tau_max_nm) & (eps * tau > 0.0), 0.0, eps)
         Q = self._Q
         Q *= self._decay[k] if k >= 0 else np.where(psi > 0.0, g.lam, 1.0)
         Q += psi
-        self._W += np.multiply.outer(eps, psi / Q)  # eq. 10: w += psi P(k+1) eps
+        self._W += eps[:, None] * (psi / Q)  # eq. 10: w += psi P(k+1) eps
         if g.anti_windup:  # no weight past its motor's limit
             np.minimum(self._W, self._limit_w, out=self._W)
             np.maximum(self._W, self._neg_limit_w, out=self._W)
@@ -333,25 +333,3 @@ class CmpRuntime:
         for name, value in zip(ARGUMENTS, values, strict=True):
             if not np.all(np.isfinite(np.asarray(value, dtype=np.float64))):
                 raise NonFiniteInputError(name)
-
-
-def _damped_solve(A: list[list[float]], r: list[float]) -> list[float]:
-    """y = (A + d I)^-1 r for the symmetric 3x3 A = J J^T, by its adjugate: a third of
-    np.linalg.solve's cost on one 3x3 system here. With the damping d the condition number
-    stays below |J|^2 / d, so the result matches LU's to about 1e-10 relative."""
-    d = PINV_DAMPING_M2
-    a00, a01, a02 = A[0][0] + d, A[0][1], A[0][2]
-    a11, a12, a22 = A[1][1] + d, A[1][2], A[2][2] + d
-    c00 = a11 * a22 - a12 * a12
-    c01 = a02 * a12 - a01 * a22
-    c02 = a01 * a12 - a02 * a11
-    c11 = a00 * a22 - a02 * a02
-    c12 = a01 * a02 - a00 * a12
-    c22 = a00 * a11 - a01 * a01
-    inv_det = 1.0 / (a00 * c00 + a01 * c01 + a02 * c02)
-    r0, r1, r2 = r
-    return [
-        (c00 * r0 + c01 * r1 + c02 * r2) * inv_det,
-        (c01 * r0 + c11 * r1 + c12 * r2) * inv_det,
-        (c02 * r0 + c12 * r1 + c22 * r2) * inv_det,
-    ]

@@ -1,0 +1,88 @@
+"""Run the simulated engine with its step log, and replay the log through cmpdb.runtime."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cmpdb.runtime import CmpRuntime, RuntimeGains
+from server.learning.learning_signal import LearningGains
+from server.learning.params import LearningParams
+from server.learning.rls import RecursiveRegression
+from server.learning.robots import Robot
+from server.learning.sim.engine import PerStepEngine
+from server.learning.sim.plan import ExecutionPlan
+from server.learning.sim.plant import ImpedancePlant
+from server.learning.sim.record import ExecutionRecord
+from server.learning.sim.step_log import StepLog
+
+
+@dataclass
+class Replayed:
+    records: list[ExecutionRecord]  # the engine's, one per execution
+    torques_nm: list[np.ndarray]  # the runtime's, Shape (L, M) per execution
+    weights_nm: list[np.ndarray]  # the runtime's at the end of each execution
+    runtime: CmpRuntime
+    log: StepLog  # the engine's inputs and unclipped commands
+
+
+def runtime_gains(robot: Robot, params: LearningParams, learning: LearningGains) -> RuntimeGains:
+    g = robot.gains["low"]
+    return RuntimeGains(
+        kp_n_per_m=g.kp_n_per_m,
+        kd_ns_per_m=g.kd_ns_per_m,
+        kn_nms_per_rad=g.kn_nms_per_rad,
+        ki=g.ki,
+        kq_nm_per_rad=g.kq_nm_per_rad,
+        alpha_t=learning.alpha_t,
+        beta_t=learning.beta_t,
+        lam=params.lam,
+        p0=params.p0,
+        anti_windup=params.anti_windup,
+    )
+
+
+def engine_then_runtime(
+    robot: Robot,
+    plan: ExecutionPlan,
+    params: LearningParams,
+    *,
+    learning: LearningGains | None = None,
+    payload_kg: float = 0.0,
+    executions: int = 2,
+    max_error_m: float = 0.1,
+) -> Replayed:
+    """``executions`` learning executions of ``plan`` from a zero TP in MuJoCo, then the
+    same per-step inputs (t, p, p_dot = J q_dot as the engine forms it, J, q, q_dot)
+    through one runtime, executions in the same order."""
+    gains = learning or params.gains
+    log = StepLog()
+    plant = ImpedancePlant(robot, robot.gains["low"], payload_kg)
+    engine = PerStepEngine(plant, gains, anti_windup=params.anti_windup, step_log=log)
+    regression = RecursiveRegression(
+        np.zeros((robot.dof, plan.n_basis)), P0=params.p0, lam=params.lam
+    )
+    records = [engine.run([plan], [regression], [True])[0] for _ in range(executions)]
+    runtime = CmpRuntime(
+        plan.dmp,
+        tau_max_nm=robot.torque_limit_nm,
+        gains=runtime_gains(robot, params, gains),
+        n_basis=plan.n_basis,
+        alpha_s=plan.alpha_s,
+        dt_s=plan.dt_s,
+        max_error_m=max_error_m,
+    )
+    q, q_dot, p, J = (log.stack(name)[:, 0] for name in ("q", "q_dot", "p", "J"))
+    L = plan.n_steps
+    torques, weights = [], []
+    for run in range(executions):
+        runtime.new_execution()
+        tau = np.empty((L, robot.dof))
+        for k in range(L):
+            i = run * L + k
+            p_dot = J[i] @ q_dot[i]
+            tau[k] = runtime.step(plan.times_s[k], p[i], p_dot, J[i], q[i], q_dot[i])
+        torques.append(tau)
+        weights.append(runtime.w_nm)
+    return Replayed(records, torques, weights, runtime, log)
