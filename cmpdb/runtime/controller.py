@@ -194,7 +194,7 @@ class CmpRuntime:
         if self._trip is not None:
             raise self._trip
         t = float(t_s)
-        if not t > self._t_prev:  # also refuses NaN
+        if not (self._t_prev < t < math.inf and t >= 0.0):  # also refuses NaN
             self._time_error(t_s)
         M = self._W.shape[0]
         p = np.asarray(p_m, dtype=np.float64)

@@ -15,8 +15,9 @@ PINV_DAMPING_M2 = 1e-6
 
 def damped_solve(A: list[list[float]], r: list[float]) -> list[float]:
     """y = (A + d I)^-1 r for the symmetric 3x3 A = J J^T, by its adjugate: a third of
-    np.linalg.solve's cost on one 3x3 system here. With the damping d the condition number
-    stays below |J|^2 / d, so the result matches LU's to about 1e-10 relative."""
+    np.linalg.solve's cost on one 3x3 system here. The damping d keeps the condition number
+    below |J|^2 / d; the result matches LU's (the engine's) to 1e-13 N m in the torque of
+    eq. 7 at ordinary postures, and to 1e-9 of it at an exact singularity (tests/runtime)."""
     d = PINV_DAMPING_M2
     a00, a01, a02 = A[0][0] + d, A[0][1], A[0][2]
     a11, a12, a22 = A[1][1] + d, A[1][2], A[2][2] + d
