@@ -19,6 +19,7 @@ SUITES: list[str] = [
     "simulation",
     "learning_matrix",
     "workspace",
+    "runtime",
     "gpr",
     "api",
     "gpr_http",

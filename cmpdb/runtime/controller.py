@@ -41,9 +41,9 @@ from server.learning.errors import DivergenceError, InvalidInputError
 from server.learning.tp import ALPHA_S, TorquePrimitive
 from server.learning.validation import FloatArray, finite_array, positive
 
-#: The watchdog's default bound on ||p_d - p|| [m]. Why: 3x the largest error of a first
-#: execution (zero TP) measured on the catalogue's arms (tests/runtime), so only a runaway
-#: or a wrong frame trips it.
+#: The watchdog's default bound on ||p_d - p|| [m]. Why: 10x the largest error of a first
+#: execution (zero TP) of a 14 cm reach on the shipped arms, 9.9 mm (CoMan) and 10.6 mm
+#: (iiwa 14; tests/runtime), so only a runaway, a wrong frame or a wrong CMP trips it.
 DEFAULT_MAX_ERROR_M = 0.1
 #: The arguments of ``step`` in order, as errors name them.
 ARGUMENTS = ("t_s", "p_m", "p_dot_m_s", "J", "q_rad", "q_dot_rad_s")
@@ -202,8 +202,12 @@ class CmpRuntime:
         Jm = np.asarray(J, dtype=np.float64)
         q = np.asarray(q_rad, dtype=np.float64)
         qd = np.asarray(q_dot_rad_s, dtype=np.float64)
-        if p.shape != (3,) or v.shape != (3,) or Jm.shape != (3, M) or q.shape != (M,) or (
-            qd.shape != (M,)
+        if (
+            p.shape != (3,)
+            or v.shape != (3,)
+            or Jm.shape != (3, M)
+            or q.shape != (M,)
+            or (qd.shape != (M,))
         ):
             self._shape_error(p, v, Jm, q, qd)
         ref = self.reference

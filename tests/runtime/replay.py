@@ -25,6 +25,7 @@ class Replayed:
     weights_nm: list[np.ndarray]  # the runtime's at the end of each execution
     runtime: CmpRuntime
     log: StepLog  # the engine's inputs and unclipped commands
+    max_errors_m: list[float]  # the runtime's largest ||e|| per execution
 
 
 def runtime_gains(robot: Robot, params: LearningParams, learning: LearningGains) -> RuntimeGains:
@@ -75,7 +76,7 @@ def engine_then_runtime(
     )
     q, q_dot, p, J = (log.stack(name)[:, 0] for name in ("q", "q_dot", "p", "J"))
     L = plan.n_steps
-    torques, weights = [], []
+    torques, weights, max_errors = [], [], []
     for run in range(executions):
         runtime.new_execution()
         tau = np.empty((L, robot.dof))
@@ -85,4 +86,5 @@ def engine_then_runtime(
             tau[k] = runtime.step(plan.times_s[k], p[i], p_dot, J[i], q[i], q_dot[i])
         torques.append(tau)
         weights.append(runtime.w_nm)
-    return Replayed(records, torques, weights, runtime, log)
+        max_errors.append(runtime.max_seen_error_m)
+    return Replayed(records, torques, weights, runtime, log, max_errors)

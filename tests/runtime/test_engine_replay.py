@@ -4,7 +4,8 @@ torques at every step and the same TP weights after each execution, to 1e-9 (iss
 The engine runs in MuJoCo with its step log; the runtime then replays that log (t, p,
 p_dot, J, q, q_dot), two learning executions in a row, so eq. 11's covariances carry over
 from one to the next as in the learner. Measured (max abs diff, torques and weights): 3e-15
-on the CoMan arm, 4e-14 on the iiwa 14 (7 joints, null-space damping and posture spring).
+on the CoMan arm, 4e-14 on the iiwa 14 (7 joints, null-space damping and posture spring);
+at saturated motors 5e-14 with the anti-windup and 3e-13 without (weights 16x the limits).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cmpdb.runtime import DEFAULT_MAX_ERROR_M
 from server.learning.demos import reach_dmp
 from server.learning.learning_signal import LearningGains
 from server.learning.params import learning_params
@@ -49,8 +51,9 @@ def test_the_runtime_computes_the_engines_torques_and_weights(name: str) -> None
     first, second = replayed.records
     assert second.e_p < 0.5 * first.e_p  # it learned: the check is not on a still TP
     assert not np.array_equal(replayed.weights_nm[0], replayed.weights_nm[1])
-    # the watchdog's default bound is far above a first execution's error (zero TP)
-    assert replayed.runtime.max_seen_error_m < 0.05 * 2
+    # the watchdog's default bound is far above a first execution's error (zero TP):
+    # measured 9.9 mm (CoMan) and 10.6 mm (iiwa 14)
+    assert replayed.max_errors_m[0] < DEFAULT_MAX_ERROR_M / 5
 
 
 @pytest.mark.parametrize("anti_windup", [True, False])
