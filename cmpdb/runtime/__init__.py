@@ -13,7 +13,7 @@ no server, no database.
 """
 
 from cmpdb.runtime.controller import DEFAULT_MAX_ERROR_M, CmpRuntime
-from cmpdb.runtime.errors import NonFiniteInputError, WatchdogTripped
+from cmpdb.runtime.errors import NonFiniteInputError, WatchdogError
 from cmpdb.runtime.export import CmpFile, read_export
 from cmpdb.runtime.gains import RuntimeGains
 
@@ -23,6 +23,6 @@ __all__ = [
     "CmpRuntime",
     "NonFiniteInputError",
     "RuntimeGains",
-    "WatchdogTripped",
+    "WatchdogError",
     "read_export",
 ]

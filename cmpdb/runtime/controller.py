@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from cmpdb.runtime.errors import NonFiniteInputError, WatchdogTripped
+from cmpdb.runtime.errors import NonFiniteInputError, WatchdogError
 from cmpdb.runtime.export import read_export
 from cmpdb.runtime.gains import RuntimeGains
 from cmpdb.runtime.nullspace import damped_solve
@@ -135,7 +135,7 @@ class CmpRuntime:
         self._kq_q_rest = (
             None if self._q_rest is None else (self.gains.kq_nm_per_rad * self._q_rest).tolist()
         )
-        self._trip: WatchdogTripped | None = None
+        self._trip: WatchdogError | None = None
         self._finished = False
         self.e_p_m = 0.0  # eq. 14 so far: sum of ||e|| over the steps within the execution
         self.steps = 0  # steps within the execution (at most L)
@@ -187,7 +187,7 @@ class CmpRuntime:
         ``t_s`` [s] since the execution started, increasing; ``p_m`` Shape (3,) [m] and
         ``p_dot_m_s`` Shape (3,) [m/s] the end effector in the DMP's frame; ``J`` Shape (3, M)
         [m/rad] its position Jacobian in that frame; ``q_rad``, ``q_dot_rad_s`` Shape (M,).
-        Raises NonFiniteInputError naming a NaN or Inf argument, WatchdogTripped when ||e||
+        Raises NonFiniteInputError naming a NaN or Inf argument, WatchdogError when ||e||
         passes ``max_error_m`` (and at every step after it, until ``new_execution``).
         Nothing changes when it raises.
         """
@@ -272,7 +272,7 @@ class CmpRuntime:
                     "the range of float64 arithmetic"
                 )
         if within and error > self.max_error_m:
-            self._trip = WatchdogTripped(error, self.max_error_m, t)
+            self._trip = WatchdogError(error, self.max_error_m, t)
             raise self._trip
         saturated = any(
             abs(x) > limit for x, limit in zip(tau.tolist(), self._limit_list, strict=True)

@@ -12,7 +12,7 @@ class NonFiniteInputError(InvalidInputError):
         super().__init__(field, "contains NaN or Inf: no command computed, nothing learned")
 
 
-class WatchdogTripped(CmpError):
+class WatchdogError(CmpError):
     """The tracking error ||p_d - p|| ``error_m`` [m] passed the bound ``bound_m`` [m] at
     ``t_s`` [s]: the execution is over. The robot's own stop takes over; no command came
     out of that step and it learned nothing. ``CmpRuntime.new_execution`` starts anew."""

@@ -10,8 +10,14 @@ import sys
 import numpy as np
 import pytest
 
-from cmpdb.runtime import CmpRuntime, NonFiniteInputError, RuntimeGains, WatchdogTripped
-from cmpdb.runtime import nullspace, reference
+from cmpdb.runtime import (
+    CmpRuntime,
+    NonFiniteInputError,
+    RuntimeGains,
+    WatchdogError,
+    nullspace,
+    reference,
+)
 from server.learning.demos import reach_dmp
 from server.learning.errors import InvalidInputError
 from server.learning.impedance import PINV_DAMPING_M2, ImpedanceLaw
@@ -108,7 +114,7 @@ def test_one_step_is_eq_7_of_the_impedance_law(iiwa, plan, singular: bool) -> No
         tau = runtime.step(t, p, p_dot, J, q, q_dot)
         e, e_dot = plan.p_d_m[k] - p, plan.p_dot_d_m_s[k] - p_dot
         learning = LearningGains(gains.alpha_t, gains.beta_t)
-        want, eps = law.command(
+        want, _ = law.command(
             J[None],
             e[None],
             e_dot[None],
@@ -215,13 +221,13 @@ def test_the_watchdog_ends_the_execution_and_names_error_and_bound(plan) -> None
     runtime.step(t, p, p_dot, J, q, q_dot)
     w = runtime.w_nm
     t1, p1, *rest = _state(plan, 1)
-    with pytest.raises(WatchdogTripped) as caught:
+    with pytest.raises(WatchdogError) as caught:
         runtime.step(t1, p1 + np.array([0.0, 0.03, 0.0]), *rest)
     assert caught.value.bound_m == 0.02
     assert caught.value.error_m == pytest.approx(0.03, abs=0.005)
     assert "exceeds the bound max_error_m = 20.00 mm" in str(caught.value)
     assert runtime.state == "tripped" and np.array_equal(runtime.w_nm, w)  # learned nothing
-    with pytest.raises(WatchdogTripped):
+    with pytest.raises(WatchdogError):
         runtime.step(*_state(plan, 2))
     runtime.new_execution()
     runtime.step(*_state(plan, 0))
