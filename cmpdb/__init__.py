@@ -10,6 +10,9 @@
     with cmpdb.CmpdbClient("http://127.0.0.1:8000", api_key=key) as client:
         print(client.list_cmps(robot="coman_arm").count)
 
+    runtime = cmpdb.CmpRuntime.from_export(path, tau_max_nm=limits)  # on the robot
+    tau = runtime.step(t, p, p_dot, J, q, q_dot)  # eq. 7 + the TP, learning (docs/runtime.md)
+
 Names resolve on first use (PEP 562): ``import cmpdb`` alone loads neither MuJoCo nor the
 client's schemas (about 1.5 s together here), so a script pays only for what it touches.
 """
@@ -20,6 +23,7 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from cmpdb.runtime import CmpRuntime
     from server import __version__
     from server.client import (
         AsyncCmpdbClient,
@@ -47,6 +51,7 @@ _SOURCES = {
     "IterationEvent": "server.client",
     "StatusEvent": "server.client",
     "Cmp": "server.learning.cmp",
+    "CmpRuntime": "cmpdb.runtime",
     "Dmp": "server.learning.dmp",
     "CmpError": "server.learning.errors",
     "InvalidInputError": "server.learning.errors",
@@ -69,6 +74,7 @@ __all__ = [
     "AsyncCmpdbClient",
     "Cmp",
     "CmpError",
+    "CmpRuntime",
     "CmpdbClient",
     "CmpdbError",
     "Dmp",
