@@ -271,7 +271,7 @@ class CmpRuntime:
                     "the command of eq. 7 is not finite for finite inputs: they are beyond "
                     "the range of float64 arithmetic"
                 )
-        if within and error > self.max_error_m:
+        if error > self.max_error_m:  # also while holding after the end
             self._trip = WatchdogError(error, self.max_error_m, t)
             raise self._trip
         saturated = any(

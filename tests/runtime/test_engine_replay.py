@@ -71,3 +71,30 @@ def test_the_same_at_saturated_motors(anti_windup: bool) -> None:
     _assert_same(replayed)
     commanded = replayed.log.stack("tau")[:, 0]
     assert int((np.abs(commanded) > robot.torque_limit_nm).sum()) > 10  # saturated
+
+
+def test_the_step_log_leaves_the_engine_as_it_was() -> None:
+    # The log wraps the stepper once; the loop and its numbers are the same without it.
+    from server.learning.rls import RecursiveRegression
+    from server.learning.sim.engine import PerStepEngine
+    from server.learning.sim.plant import ImpedancePlant
+    from server.learning.sim.step_log import StepLog
+
+    robot = load_robot("coman_arm")
+    params = learning_params(robot)
+    (plan,) = plans_for(robot, [reach_dmp(robot, [0.0, 0.1, 0.05])])
+    records = []
+    for log in (None, StepLog()):
+        engine = PerStepEngine(
+            ImpedancePlant(robot, robot.gains["low"]), params.gains, step_log=log
+        )
+        regression = RecursiveRegression(np.zeros((robot.dof, 30)), lam=params.lam)
+        records.append(engine.run([plan], [regression], [True])[0])
+        if log is not None:
+            assert len(log.tau) == plan.n_steps
+            assert np.array_equal(
+                np.clip(log.stack("tau")[:, 0], -robot.torque_limit_nm, robot.torque_limit_nm),
+                records[-1].tau_total_nm,
+            )
+    assert np.array_equal(records[0].tau_total_nm, records[1].tau_total_nm)
+    assert np.array_equal(records[0].w_end, records[1].w_end)

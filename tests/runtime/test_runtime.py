@@ -130,6 +130,39 @@ def test_one_step_is_eq_7_of_the_impedance_law(iiwa, plan, singular: bool) -> No
     assert worst < (1e-8 if singular else 1e-9)
 
 
+def test_k_i_uses_the_acceleration_of_the_step_before(iiwa, plan) -> None:
+    # K_i != 0 (no shipped arm uses it): e_ddot = p_ddot_d - (p_dot - p_dot_prev) / dt, with
+    # p_dot_prev = 0 before the first step, as the engine forms it.
+    g = iiwa.gains["low"]
+    law = ImpedanceLaw(
+        type(g)(g.kp_n_per_m, g.kd_ns_per_m, 0.0, ki=2.0), iiwa.home_qpos, LIMITS * 1e3
+    )
+    gains = GAINS.with_(
+        kp_n_per_m=g.kp_n_per_m,
+        kd_ns_per_m=g.kd_ns_per_m,
+        kn_nms_per_rad=0.0,
+        kq_nm_per_rad=0.0,
+        ki=2.0,
+    )
+    runtime = _runtime(plan, gains=gains, learn=False, tau_max_nm=LIMITS * 1e3)
+    p_dot_prev = np.zeros(3)
+    for k in (0, 1, 2):
+        t, p, p_dot, J, q, q_dot = _state(plan, k)
+        tau = runtime.step(t, p, p_dot, J, q, q_dot)
+        e_ddot = plan.p_ddot_d_m_s2[k] - (p_dot - p_dot_prev) / plan.dt_s
+        want = law.torque(
+            J[None],
+            (plan.p_d_m[k] - p)[None],
+            (plan.p_dot_d_m_s[k] - p_dot)[None],
+            q[None],
+            q_dot[None],
+            np.zeros((1, 7)),
+            e_ddot[None],
+        )
+        assert np.abs(tau - want[0]).max() < 1e-9
+        p_dot_prev = p_dot
+
+
 def _export(plan, iiwa, tp_w=None, gains=True):
     from server.api.schemas.transfer import CmpExport
     from server.jobs.gains import gains_record
@@ -260,7 +293,7 @@ def test_times_between_samples_interpolate_and_past_the_end_hold(plan) -> None:
     assert runtime.state == "running" and runtime.steps == 1
     w = runtime.w_nm
     t, p, p_dot, J, q, q_dot = _state(plan, plan.n_steps - 1)
-    runtime.step(t + 0.5, p, p_dot, J, q, q_dot)
+    runtime.step(t + 0.5, plan.p_d_m[-1], p_dot, J, q, q_dot)
     assert runtime.state == "finished" and np.array_equal(runtime.w_nm, w)
     assert runtime.steps == 1  # eq. 14 counts the L steps of the execution only
 
