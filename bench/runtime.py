@@ -5,7 +5,8 @@ runtime_step_us: one ``CmpRuntime.step`` for 7 joints and 30 TP bases with learn
 anti-windup), on the iiwa 14's gains; the inputs are those of a real execution, a 1 s reach
 of 14 cm that the engine ran in MuJoCo (its step log), so the numbers are an arm's.
 runtime_step_us_no_learning: the same with learning off (playing a TP).
-runtime_step_us_median: the median block, with learning.
+runtime_step_us_median: the median block, with learning. runtime_step_us_wall: the best
+block in wall-clock time, with learning (what a loop sees when the host leaves it alone).
 
 As in bench/simulation.py: the host is shared and its speed drifts, so the time is this
 process's CPU time over short blocks of BLOCK steps, and the figure is the best of the
@@ -64,28 +65,32 @@ def _inputs() -> tuple[CmpRuntime, CmpRuntime, list[tuple]]:
     return runtimes[0], runtimes[1], steps
 
 
-def _block_us(runtime: CmpRuntime, steps: list[tuple], start: int) -> float:
-    """CPU time of BLOCK consecutive steps from ``start`` [us per step]."""
+def _block_us(runtime: CmpRuntime, steps: list[tuple], start: int) -> tuple[float, float]:
+    """(CPU, wall-clock) time of BLOCK consecutive steps from ``start`` [us per step]."""
     if start == 0:
         runtime.new_execution()
     block = steps[start : start + BLOCK]
     step = runtime.step
-    began = time.process_time()
+    began, began_wall = time.process_time(), time.perf_counter()
     for args in block:
         step(*args)
-    return (time.process_time() - began) / len(block) * 1e6
+    cpu, wall = time.process_time() - began, time.perf_counter() - began_wall
+    return cpu / len(block) * 1e6, wall / len(block) * 1e6
 
 
 def run() -> dict[str, float]:
     learning, playing, steps = _inputs()
     starts = list(range(0, len(steps) - BLOCK + 1, BLOCK))
-    with_learning, without = [], []
+    with_learning, wall, without = [], [], []
     for i in range(BLOCKS):  # the two kinds alternate: a burst of load hits both
         start = starts[i % len(starts)]
-        with_learning.append(_block_us(learning, steps, start))
-        without.append(_block_us(playing, steps, start))
+        cpu_us, wall_us = _block_us(learning, steps, start)
+        with_learning.append(cpu_us)
+        wall.append(wall_us)
+        without.append(_block_us(playing, steps, start)[0])
     return {
         "runtime_step_us": round(min(with_learning), 2),
         "runtime_step_us_median": round(statistics.median(with_learning), 2),
+        "runtime_step_us_wall": round(min(wall), 2),
         "runtime_step_us_no_learning": round(min(without), 2),
     }

@@ -31,13 +31,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from cmpdb.runtime.errors import NonFiniteInputError, WatchdogError
+from cmpdb.runtime.errors import WatchdogError, name_non_finite, name_shape, name_time
 from cmpdb.runtime.export import read_export
 from cmpdb.runtime.gains import RuntimeGains
 from cmpdb.runtime.nullspace import damped_solve
 from cmpdb.runtime.reference import Reference
 from server.learning.dmp import Dmp
 from server.learning.errors import DivergenceError, InvalidInputError
+from server.learning.rls import check_p0
 from server.learning.tp import ALPHA_S, TorquePrimitive
 from server.learning.validation import FloatArray, finite_array, positive
 
@@ -45,8 +46,6 @@ from server.learning.validation import FloatArray, finite_array, positive
 #: execution (zero TP) of a 14 cm reach on the shipped arms, 9.9 mm (CoMan) and 10.6 mm
 #: (iiwa 14; tests/runtime), so only a runaway, a wrong frame or a wrong CMP trips it.
 DEFAULT_MAX_ERROR_M = 0.1
-#: The arguments of ``step`` in order, as errors name them.
-ARGUMENTS = ("t_s", "p_m", "p_dot_m_s", "J", "q_rad", "q_dot_rad_s")
 
 
 class CmpRuntime:
@@ -57,7 +56,9 @@ class CmpRuntime:
     (zeros by default); ``dt_s``: the control period the DMP is sampled at (the engine's
     timestep); ``learn``: apply eq. 10-13 at every step; ``max_error_m``: the watchdog's
     bound on ||e|| [m]; ``q_rest_rad`` Shape (M,): q_0 of the posture spring (default: q
-    at the first step of each execution, where the engine's q_0 is too).
+    at the first step of each execution, where the engine's q_0 is too); ``covariance``
+    Shape (N,): eq. 11's P to start from (default: P_0 of the gains), to carry a regression
+    over from another process, as the learner carries it from one execution to the next.
     """
 
     def __init__(
@@ -73,6 +74,7 @@ class CmpRuntime:
         learn: bool = True,
         max_error_m: float = DEFAULT_MAX_ERROR_M,
         q_rest_rad: ArrayLike | None = None,
+        covariance: ArrayLike | None = None,
     ) -> None:
         limit = finite_array("tau_max_nm", tau_max_nm, (None,))
         if limit.size < 1 or np.any(limit <= 0.0):
@@ -90,7 +92,14 @@ class CmpRuntime:
         self._limit_w = limit[:, None]  # (M, 1): no weight of joint j past its limit
         self._neg_limit_w = -self._limit_w
         self._W = np.array(w0, dtype=np.float64)  # (M, N), updated in place
-        self._Q = np.full(N, 1.0 / gains.p0)  # (N,): 1 / P of eq. 11, shared by the joints
+        P = (
+            np.full(N, gains.p0)
+            if covariance is None
+            else finite_array("covariance", covariance, (N,))
+        )
+        for value in P.tolist():
+            check_p0("covariance", value)
+        self._Q = 1.0 / P  # (N,): 1 / P of eq. 11, shared by the joints
         # Q_i <- a_i Q_i + b_i per step: a = lambda where the basis is active, else 1
         self._decay = np.where(self.reference.rls_psi > 0.0, gains.lam, 1.0)
         self._fixed_q_rest = (
@@ -195,7 +204,7 @@ class CmpRuntime:
             raise self._trip
         t = float(t_s)
         if not (self._t_prev < t < math.inf and t >= 0.0):  # also refuses NaN
-            self._time_error(t_s)
+            name_time(t_s, self._t_prev)
         M = self._W.shape[0]
         p = np.asarray(p_m, dtype=np.float64)
         v = np.asarray(p_dot_m_s, dtype=np.float64)
@@ -209,7 +218,7 @@ class CmpRuntime:
             or q.shape != (M,)
             or (qd.shape != (M,))
         ):
-            self._shape_error(p, v, Jm, q, qd)
+            name_shape(M, p, v, Jm, q, qd)
         ref = self.reference
         k, f = ref.locate(t)
         within = k < ref.n_steps and (f == 0.0 or k + 1 < ref.n_steps)
@@ -229,7 +238,7 @@ class CmpRuntime:
         ex, ey, ez = row[0] - px, row[1] - py, row[2] - pz
         edx, edy, edz = row[3] - vx, row[4] - vy, row[5] - vz
         if not math.isfinite(ex + ey + ez + edx + edy + edz):  # NaN or Inf in p or p_dot
-            self._non_finite(t_s, p_m, p_dot_m_s, J, q_rad, q_dot_rad_s)
+            name_non_finite(t_s, p_m, p_dot_m_s, J, q_rad, q_dot_rad_s)
         error = math.sqrt(ex * ex + ey * ey + ez * ez)
         kp, kd = g.kp_n_per_m, g.kd_ns_per_m
         fx, fy, fz = kp * ex + kd * edx, kp * ey + kd * edy, kp * ez + kd * edz
@@ -252,7 +261,7 @@ class CmpRuntime:
             yx, yy, yz = damped_solve(Jm.dot(Jm.T).tolist(), Jm.dot(tau_0).tolist())
             fx, fy, fz = fx - yx, fy - yy, fz - yz  # eq. 7's J^T folded into the force
         if self._screen_q and not math.isfinite(sum(ql) + sum(qdl)):  # unused by eq. 7
-            self._non_finite(t_s, p_m, p_dot_m_s, J, q_rad, q_dot_rad_s)
+            name_non_finite(t_s, p_m, p_dot_m_s, J, q_rad, q_dot_rad_s)
         a, b = g.alpha_t, g.beta_t
         forces = self._forces
         forces[0] = fx, fy, fz
@@ -265,7 +274,7 @@ class CmpRuntime:
         eps = both[1]
         flat = both.reshape(-1)  # tau and eps
         if not math.isfinite(flat.dot(flat)):
-            self._non_finite(t_s, p_m, p_dot_m_s, J, q_rad, q_dot_rad_s)
+            name_non_finite(t_s, p_m, p_dot_m_s, J, q_rad, q_dot_rad_s)
             if not np.all(np.isfinite(flat)):
                 raise DivergenceError(
                     "the command of eq. 7 is not finite for finite inputs: they are beyond "
@@ -311,29 +320,3 @@ class CmpRuntime:
         if g.anti_windup:  # no weight past its motor's limit
             np.minimum(self._W, self._limit_w, out=self._W)
             np.maximum(self._W, self._neg_limit_w, out=self._W)
-
-    # -- errors ----------------------------------------------------------------------------
-
-    def _time_error(self, t_s: Any) -> None:
-        if not math.isfinite(float(t_s)):
-            raise NonFiniteInputError("t_s")
-        if float(t_s) < 0.0:
-            raise InvalidInputError("t_s", f"must be >= 0 (since the execution began), got {t_s}")
-        raise InvalidInputError(
-            "t_s",
-            f"must increase: {t_s} after {self._t_prev}; new_execution() starts again at 0",
-        )
-
-    def _shape_error(self, *arrays: FloatArray) -> None:
-        M = self._W.shape[0]
-        for name, array, shape in zip(
-            ARGUMENTS[1:], arrays, ((3,), (3,), (3, M), (M,), (M,)), strict=True
-        ):
-            if array.shape != shape:
-                raise InvalidInputError(name, f"expected shape {shape}, got {array.shape}")
-
-    def _non_finite(self, *values: Any) -> None:
-        """Raise NonFiniteInputError for the first argument holding NaN or Inf, if any."""
-        for name, value in zip(ARGUMENTS, values, strict=True):
-            if not np.all(np.isfinite(np.asarray(value, dtype=np.float64))):
-                raise NonFiniteInputError(name)

@@ -2,7 +2,15 @@
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
+import numpy as np
+
 from server.learning.errors import CmpError, InvalidInputError
+
+#: The arguments of ``CmpRuntime.step`` in order, as errors name them.
+ARGUMENTS = ("t_s", "p_m", "p_dot_m_s", "J", "q_rad", "q_dot_rad_s")
 
 
 class NonFiniteInputError(InvalidInputError):
@@ -25,3 +33,34 @@ class WatchdogError(CmpError):
         self.error_m = error_m
         self.bound_m = bound_m
         self.t_s = t_s
+
+
+# The step screens its inputs with a few sums on its way; these say which one was wrong.
+
+
+def name_time(t_s: Any, t_prev_s: float) -> None:
+    """Raise for a time ``t_s`` that is not finite, negative or not after ``t_prev_s``."""
+    if not math.isfinite(float(t_s)):
+        raise NonFiniteInputError("t_s")
+    if float(t_s) < 0.0:
+        raise InvalidInputError("t_s", f"must be >= 0 (since the execution began), got {t_s}")
+    raise InvalidInputError(
+        "t_s", f"must increase: {t_s} after {t_prev_s}; new_execution() starts again at 0"
+    )
+
+
+def name_shape(n_joints: int, *arrays: np.ndarray) -> None:
+    """Raise for the first of p, p_dot, J, q, q_dot whose shape is wrong."""
+    M = n_joints
+    for name, array, shape in zip(
+        ARGUMENTS[1:], arrays, ((3,), (3,), (3, M), (M,), (M,)), strict=True
+    ):
+        if array.shape != shape:
+            raise InvalidInputError(name, f"expected shape {shape}, got {array.shape}")
+
+
+def name_non_finite(*values: Any) -> None:
+    """Raise NonFiniteInputError for the first argument holding NaN or Inf, if any."""
+    for name, value in zip(ARGUMENTS, values, strict=True):
+        if not np.all(np.isfinite(np.asarray(value, dtype=np.float64))):
+            raise NonFiniteInputError(name)

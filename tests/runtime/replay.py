@@ -26,6 +26,8 @@ class Replayed:
     runtime: CmpRuntime
     log: StepLog  # the engine's inputs and unclipped commands
     max_errors_m: list[float]  # the runtime's largest ||e|| per execution
+    covariances: list[np.ndarray]  # the runtime's P of eq. 11 after each execution
+    plan: ExecutionPlan
 
 
 def runtime_gains(robot: Robot, params: LearningParams, learning: LearningGains) -> RuntimeGains:
@@ -74,17 +76,23 @@ def engine_then_runtime(
         dt_s=plan.dt_s,
         max_error_m=max_error_m,
     )
-    q, q_dot, p, J = (log.stack(name)[:, 0] for name in ("q", "q_dot", "p", "J"))
-    L = plan.n_steps
-    torques, weights, max_errors = [], [], []
+    torques, weights, max_errors, covariances = [], [], [], []
     for run in range(executions):
         runtime.new_execution()
-        tau = np.empty((L, robot.dof))
-        for k in range(L):
-            i = run * L + k
-            p_dot = J[i] @ q_dot[i]
-            tau[k] = runtime.step(plan.times_s[k], p[i], p_dot, J[i], q[i], q_dot[i])
-        torques.append(tau)
+        torques.append(replay(runtime, log, plan, run))
         weights.append(runtime.w_nm)
         max_errors.append(runtime.max_seen_error_m)
-    return Replayed(records, torques, weights, runtime, log, max_errors)
+        covariances.append(runtime.P)
+    return Replayed(records, torques, weights, runtime, log, max_errors, covariances, plan)
+
+
+def replay(runtime: CmpRuntime, log: StepLog, plan: ExecutionPlan, run: int) -> np.ndarray:
+    """The logged execution ``run`` through ``runtime``: its torques, Shape (L, M) [N m]."""
+    q, q_dot, p, J = (log.stack(name)[:, 0] for name in ("q", "q_dot", "p", "J"))
+    L = plan.n_steps
+    tau = np.empty((L, q.shape[1]))
+    for k in range(L):
+        i = run * L + k
+        p_dot = J[i] @ q_dot[i]  # as the engine forms it
+        tau[k] = runtime.step(plan.times_s[k], p[i], p_dot, J[i], q[i], q_dot[i])
+    return tau

@@ -13,13 +13,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cmpdb.runtime import DEFAULT_MAX_ERROR_M
+from cmpdb.runtime import DEFAULT_MAX_ERROR_M, CmpRuntime
 from server.learning.demos import reach_dmp
 from server.learning.learning_signal import LearningGains
 from server.learning.params import learning_params
 from server.learning.robots import load_robot
 from server.learning.sim.plan import plans_for
-from tests.runtime.replay import engine_then_runtime
+from tests.runtime.replay import engine_then_runtime, replay
 
 TOLERANCE = 1e-9  # [N m], torques and weights
 
@@ -51,6 +51,18 @@ def test_the_runtime_computes_the_engines_torques_and_weights(name: str) -> None
     first, second = replayed.records
     assert second.e_p < 0.5 * first.e_p  # it learned: the check is not on a still TP
     assert not np.array_equal(replayed.weights_nm[0], replayed.weights_nm[1])
+    # a new runtime (another process) given the weights and P after the first execution
+    # runs the second as the engine did
+    later = CmpRuntime(
+        plan.dmp,
+        tau_max_nm=robot.torque_limit_nm,
+        gains=replayed.runtime.gains,
+        w0_nm=replayed.weights_nm[0],
+        covariance=replayed.covariances[0],
+    )
+    tau = replay(later, replayed.log, plan, 1)
+    assert np.abs(tau - second.tau_total_nm).max() <= TOLERANCE
+    assert np.abs(later.w_nm - second.w_end).max() <= TOLERANCE
     # the watchdog's default bound is far above a first execution's error (zero TP):
     # measured 9.9 mm (CoMan) and 10.6 mm (iiwa 14)
     assert replayed.max_errors_m[0] < DEFAULT_MAX_ERROR_M / 5
