@@ -26,6 +26,7 @@ bases (``make bench``: ``runtime_step_us``).
 from __future__ import annotations
 
 import math
+import operator
 from typing import Any
 
 import numpy as np
@@ -110,6 +111,12 @@ class CmpRuntime:
         self._screen_q = not self._nullspace or gains.kq_nm_per_rad == 0.0
         self._limit_list = limit.tolist()
         self._forces = np.empty((2, 3))  # eq. 7's and eq. 13's task-space forces [N]
+        # tau_0 = [-K_q, -K_n, 1] . [q; q_dot; K_q q_0]: one product instead of 3 ufuncs
+        self._posture = np.zeros((3, M))
+        self._posture_coefficients = np.array([-gains.kq_nm_per_rad, -gains.kn_nms_per_rad, 1.0])
+        # before q_0 is known (the first step, q_0 = q) the spring adds 0; 0 q still carries a
+        # NaN in q to the command's check
+        self._first_coefficients = np.array([0.0, -gains.kn_nms_per_rad, 0.0])
         self.new_execution()
 
     @classmethod
@@ -141,9 +148,8 @@ class CmpRuntime:
         self._t_prev = -math.inf
         self._p_dot_prev = (0.0, 0.0, 0.0)  # the engine's p_dot before step 0: at rest
         self._q_rest = self._fixed_q_rest
-        self._kq_q_rest = (
-            None if self._q_rest is None else (self.gains.kq_nm_per_rad * self._q_rest).tolist()
-        )
+        if self._q_rest is not None:
+            self._posture[2] = self.gains.kq_nm_per_rad * self._q_rest
         self._trip: WatchdogError | None = None
         self._finished = False
         self.e_p_m = 0.0  # eq. 14 so far: sum of ||e|| over the steps within the execution
@@ -247,20 +253,12 @@ class CmpRuntime:
             fx += g.ki * (ax - (vx - ux) * rate)
             fy += g.ki * (ay - (vy - uy) * rate)
             fz += g.ki * (az - (vz - uz) * rate)
-        ql, qdl = q.tolist(), qd.tolist()
         tau_0 = None
         if self._nullspace:  # N tau_0 = tau_0 - J^T (J J^T + d I)^-1 J tau_0
-            # tau_0 = -K_n q_dot + K_q (q_0 - q); on lists: 7 entries cost less than 3 ufuncs
-            kn, kq = g.kn_nms_per_rad, g.kq_nm_per_rad
-            if self._kq_q_rest is not None:
-                tau_0 = np.array(
-                    [c - kq * a - kn * b for c, a, b in zip(self._kq_q_rest, ql, qdl, strict=True)]
-                )
-            else:  # q_0 is this q: the spring adds 0 (0 q carries a NaN in q to the check)
-                tau_0 = np.array([0.0 * a - kn * b for a, b in zip(ql, qdl, strict=True)])
+            tau_0 = self._posture_torque(q, qd)
             yx, yy, yz = damped_solve(Jm.dot(Jm.T).tolist(), Jm.dot(tau_0).tolist())
             fx, fy, fz = fx - yx, fy - yy, fz - yz  # eq. 7's J^T folded into the force
-        if self._screen_q and not math.isfinite(sum(ql) + sum(qdl)):  # unused by eq. 7
+        if self._screen_q and not math.isfinite(float(q.dot(q)) + float(qd.dot(qd))):
             name_non_finite(t_s, p_m, p_dot_m_s, J, q_rad, q_dot_rad_s)
         a, b = g.alpha_t, g.beta_t
         forces = self._forces
@@ -283,9 +281,7 @@ class CmpRuntime:
         if error > self.max_error_m:  # also while holding after the end
             self._trip = WatchdogError(error, self.max_error_m, t)
             raise self._trip
-        saturated = any(
-            abs(x) > limit for x, limit in zip(tau.tolist(), self._limit_list, strict=True)
-        )
+        saturated = any(map(operator.gt, map(abs, tau.tolist()), self._limit_list))
         if self.learn and within:
             self._learn(k if f == 0.0 else -1, psi, eps, tau, saturated)
         # commit: nothing above changed the state before this point except the weights
@@ -293,7 +289,7 @@ class CmpRuntime:
         self._p_dot_prev = (vx, vy, vz)
         if self._q_rest is None and g.kq_nm_per_rad != 0.0:  # the engine's q_0
             self._q_rest = q.copy()
-            self._kq_q_rest = (g.kq_nm_per_rad * self._q_rest).tolist()
+            self._posture[2] = g.kq_nm_per_rad * self._q_rest
         if within:
             self.steps += 1
             self.e_p_m += error
@@ -304,6 +300,18 @@ class CmpRuntime:
         if saturated:  # what the motors apply (the engine's ctrlrange clamps the same)
             return np.asarray(np.minimum(np.maximum(tau, self._neg_limit), self.tau_max_nm))
         return tau
+
+    def _posture_torque(self, q: FloatArray, qd: FloatArray) -> FloatArray:
+        """tau_0 = -K_n q_dot + K_q (q_0 - q) [N m], which eq. 7 projects on the null space."""
+        if self.gains.kq_nm_per_rad == 0.0:
+            return np.asarray(-self.gains.kn_nms_per_rad * qd)
+        rows = self._posture
+        rows[0] = q
+        rows[1] = qd
+        if self._q_rest is None:  # once per execution; 0 x Inf is the NaN the check wants
+            with np.errstate(invalid="ignore"):
+                return np.asarray(self._first_coefficients.dot(rows))
+        return np.asarray(self._posture_coefficients.dot(rows))
 
     def _learn(
         self, k: int, psi: FloatArray, eps: FloatArray, tau: FloatArray, saturated: bool
