@@ -19,7 +19,7 @@ which times come. The weights and Q carry over from one execution to the next, a
 learner.
 
 Each step runs a few numpy calls on arrays of M and N entries, and Python arithmetic on the
-3-vectors, whose numpy calls would cost more than their work: about 30 us for 7 joints and 30
+3-vectors, whose numpy calls would cost more than their work: about 25 us for 7 joints and 30
 bases (``make bench``: ``runtime_step_us``).
 """
 
