@@ -20,6 +20,7 @@ SUITES: list[str] = [
     "dmp_fit",
     "learning_matrix",
     "workspace",
+    "runtime",
     "gpr",
     "api",
     "gpr_http",
