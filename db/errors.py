@@ -49,3 +49,14 @@ class DatabaseNotWritableError(OperationalError):
         )
         super().__init__("BEGIN", None, sqlite3.OperationalError(message))
         self.path = path
+
+
+class JobSupersededError(Exception):
+    """A run of a job no longer holds it: the job was taken over (claimed again by another
+    run), cancelled or finished by someone else. The run must stop and write nothing more."""
+
+    def __init__(self, job_id: int, status: str | None) -> None:
+        now = "deleted" if status is None else f"{status}, under another claim or none"
+        super().__init__(f"job {job_id} is no longer this run's (it is {now})")
+        self.job_id = job_id
+        self.status = status

@@ -157,6 +157,9 @@ class JobRecord(Base):
     status_history: Mapped[list[str]] = mapped_column(default=list)
     #: Which worker holds it ("embedded:<pid>" or "procrastinate:<job id>").
     worker: Mapped[str | None] = mapped_column(String(200))
+    #: The token of the run that holds it, new at every claim (a uuid's hex): each write
+    #: of a run checks it, so a run whose job was taken over writes nothing more.
+    claim: Mapped[str | None] = mapped_column(String(32))
 
 
 class JobIterationRecord(Base):

@@ -86,6 +86,28 @@ FINISHED_JOB_STATUSES = frozenset(JobStatus) - ACTIVE_JOB_STATUSES
 #: Finished for good: no request changes it any more (it has a ``finished_at``).
 TERMINAL_JOB_STATUSES = FINISHED_JOB_STATUSES - {JobStatus.INTERRUPTED}
 
+#: Every status change a job may make, and nothing else (``db.repository.jobs`` refuses the
+#: rest; the README lists them). A finished job (succeeded, partial, failed, cancelled)
+#: never changes again, so a stale run can never turn ``failed`` into ``succeeded``.
+JOB_TRANSITIONS: dict[JobStatus, frozenset[JobStatus]] = {
+    # a runner claims it; cancel; a resume that no runner took goes back
+    JobStatus.QUEUED: frozenset({JobStatus.RUNNING, JobStatus.CANCELLED, JobStatus.INTERRUPTED}),
+    # its run ends; a dead worker, a restart or a database fault interrupts it; a silent
+    # worker's job is taken over (queued again, with resume)
+    JobStatus.RUNNING: frozenset(
+        {
+            JobStatus.SUCCEEDED,
+            JobStatus.PARTIAL,
+            JobStatus.FAILED,
+            JobStatus.CANCELLED,
+            JobStatus.INTERRUPTED,
+            JobStatus.QUEUED,
+        }
+    ),
+    JobStatus.INTERRUPTED: frozenset({JobStatus.QUEUED, JobStatus.CANCELLED}),  # resume; cancel
+    **{status: frozenset() for status in TERMINAL_JOB_STATUSES},
+}
+
 
 def _spelled_alike(literal: Any, enum: type[StrEnum]) -> None:
     if get_args(literal) != tuple(member.value for member in enum):

@@ -1,8 +1,13 @@
-"""Jobs and their iterations: create, claim (one runner per job), progress, cancel, finish."""
+"""Jobs and their iterations: create, claim (one runner per job), progress, cancel, finish.
+
+Every status change goes through ``job_states.set_status`` (the transitions of
+``db.vocabulary.JOB_TRANSITIONS``); a run's own writes are fenced by ``job_claims``.
+"""
 
 from __future__ import annotations
 
 import math
+import uuid
 from collections.abc import Mapping, Sequence
 from typing import Any, cast
 
@@ -13,17 +18,11 @@ from db.base import utcnow
 from db.errors import RecordNotFoundError
 from db.iteration import IterationMetrics, IterationTrajectory
 from db.models import JobIterationRecord, JobRecord, JobStatus
+from db.repository.job_states import JobStateError, JobTransitionError, locked_job, set_status
 from db.vocabulary import TERMINAL_JOB_STATUSES
 from server.learning.errors import InvalidInputError
 
-
-class JobStateError(Exception):
-    """The job is not in a state that allows the request (e.g. resuming a finished job)."""
-
-    def __init__(self, job_id: int, status: str, wanted: str) -> None:
-        super().__init__(f"job {job_id} is {status}; {wanted}")
-        self.job_id = job_id
-        self.status = status
+__all__ = ["JobStateError", "JobTransitionError"]  # where callers have always found them
 
 
 def create_job(session: Session, *, type: str, params: Mapping[str, Any]) -> JobRecord:
@@ -61,26 +60,26 @@ def list_jobs(
     return list(rows), int(count)
 
 
-def _set_status(record: JobRecord, status: JobStatus) -> None:
-    record.status = status.value
-    record.status_history = [*record.status_history, status.value]
-
-
-def claim_job(session: Session, *, job_id: int, worker: str) -> bool:
-    """Atomically move a queued job to running for ``worker``; False if someone else did."""
+def claim_job(session: Session, *, job_id: int, worker: str) -> str | None:
+    """Atomically move a queued job to running for ``worker``; the new run's claim token
+    (every write of the run checks it: ``job_claims.hold_claim``), or None if another
+    worker took the job first."""
+    claim = uuid.uuid4().hex
+    # queued -> running (in JOB_TRANSITIONS) as one conditional UPDATE: two claims of one
+    # job cannot both match, whatever the isolation of their transactions
     result = session.execute(
         update(JobRecord)
         .where(JobRecord.id == job_id, JobRecord.status == JobStatus.QUEUED.value)
-        .values(status=JobStatus.RUNNING.value, worker=worker, started_at=utcnow())
+        .values(status=JobStatus.RUNNING.value, worker=worker, started_at=utcnow(), claim=claim)
         .execution_options(synchronize_session=False)
     )
     if cast(CursorResult[Any], result).rowcount != 1:
-        return False
+        return None
     record = get_job(session, job_id=job_id)
     session.refresh(record)
     record.status_history = [*record.status_history, JobStatus.RUNNING.value]
     session.flush()
-    return True
+    return claim
 
 
 def add_iteration(
@@ -209,7 +208,7 @@ def e_p_series_of(session: Session, *, job_ids: Sequence[int]) -> dict[int, list
 
 def request_cancel(session: Session, *, job_id: int) -> JobRecord:
     """Queued or interrupted jobs are cancelled at once; running ones at their next iteration."""
-    record = get_job(session, job_id=job_id)
+    record = locked_job(session, job_id=job_id)
     status = JobStatus(record.status)
     if status in TERMINAL_JOB_STATUSES:
         raise JobStateError(job_id, record.status, "it can no longer be cancelled")
@@ -220,11 +219,6 @@ def request_cancel(session: Session, *, job_id: int) -> JobRecord:
     return record
 
 
-def is_cancel_requested(session: Session, *, job_id: int) -> bool:
-    statement = select(JobRecord.cancel_requested).where(JobRecord.id == job_id)
-    return bool(session.scalar(statement))
-
-
 def finish_job(
     session: Session,
     *,
@@ -233,8 +227,10 @@ def finish_job(
     reason: str | None = None,
     result_cmp_ids: Sequence[int] | None = None,
 ) -> JobRecord:
-    record = get_job(session, job_id=job_id)
-    _set_status(record, status)
+    """A new status (JobTransitionError if JOB_TRANSITIONS lacks it), its reason and, for a
+    finished job, ``finished_at``. A run finishes its job inside ``JobRun.write``."""
+    record = locked_job(session, job_id=job_id)
+    set_status(record, status)
     record.failure_reason = reason
     record.finished_at = utcnow() if status in TERMINAL_JOB_STATUSES else None
     if result_cmp_ids is not None:
@@ -255,9 +251,11 @@ def add_query_result(session: Session, *, job_id: int, result: dict[str, Any]) -
 def interrupt_running(session: Session, *, worker_prefix: str = "embedded:") -> list[int]:
     """Jobs left running by a dead embedded runner become interrupted (at service start)."""
     rows = session.scalars(
-        select(JobRecord).where(
+        select(JobRecord)
+        .where(
             JobRecord.status == JobStatus.RUNNING.value, JobRecord.worker.startswith(worker_prefix)
         )
+        .with_for_update()  # none may finish meanwhile: its transition would be refused
     ).all()
     for record in rows:
         finish_job(
@@ -284,7 +282,7 @@ def take_over(session: Session, *, job_id: int, worker: str) -> bool:
     )
     if record is None:
         return False
-    _set_status(record, JobStatus.QUEUED)
+    set_status(record, JobStatus.QUEUED)
     record.params = {**record.params, "resume": True}
     record.worker = None
     session.flush()
@@ -293,10 +291,10 @@ def take_over(session: Session, *, job_id: int, worker: str) -> bool:
 
 def requeue(session: Session, *, job_id: int) -> JobRecord:
     """An interrupted job back to queued (resume), keeping its iterations."""
-    record = get_job(session, job_id=job_id)
+    record = locked_job(session, job_id=job_id)
     if record.status != JobStatus.INTERRUPTED.value:
         raise JobStateError(job_id, record.status, "only interrupted jobs can be resumed")
-    _set_status(record, JobStatus.QUEUED)
+    set_status(record, JobStatus.QUEUED)
     record.failure_reason = None
     record.cancel_requested = False
     record.params = {**record.params, "resume": True}

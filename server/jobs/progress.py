@@ -8,9 +8,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from db.engine import Database
 from db.iteration import IterationMetrics, IterationTrajectory
-from db.repository.jobs import add_iteration, is_cancel_requested, query_iteration_counts
+from db.repository.jobs import add_iteration, query_iteration_counts
+from server.jobs.claim import JobRun
 from server.learning.learner import IterationLog
 from server.learning.sim.plan import ExecutionPlan
 
@@ -26,11 +26,11 @@ class Progress:
     """The iteration callback of one job: one committed row per execution, then a cancel check.
 
     ``iteration`` counts executions over the whole job (resumed jobs go on counting), so
-    the rows, the SSE events and the viewer share one order.
+    the rows, the SSE events and the viewer share one order. Every row is written by
+    ``run``, so only while the run holds the job.
     """
 
-    database: Database
-    job_id: int
+    run: JobRun
     should_abort: Callable[[], bool] = field(default=lambda: False)
     iteration: int = 0
     #: Executions already persisted per query (a resumed job): its rows' query_iteration
@@ -38,11 +38,14 @@ class Progress:
     done_per_query: dict[int, int] = field(default_factory=dict)
 
     @classmethod
-    def resume(cls, database: Database, job_id: int, should_abort: Callable[[], bool]) -> Progress:
-        with database.read() as session:
-            per_query = query_iteration_counts(session, job_id=job_id)
+    def resume(cls, run: JobRun, should_abort: Callable[[], bool]) -> Progress:
+        per_query = run.read(lambda session: query_iteration_counts(session, job_id=run.job_id))
         done = sum(per_query.values())
-        return cls(database, job_id, should_abort, iteration=done, done_per_query=per_query)
+        return cls(run, should_abort, iteration=done, done_per_query=per_query)
+
+    @property
+    def job_id(self) -> int:
+        return self.run.job_id
 
     def record(self, query_index: int, plan: ExecutionPlan, log: IterationLog) -> None:
         index = np.searchsorted(plan.times_s, log.times_s)
@@ -54,9 +57,9 @@ class Progress:
             self.check()
             return
         desired_m = plan.p_d_m[np.clip(index, 0, plan.n_steps - 1)]
-        trajectory = IterationTrajectory.from_log(log, desired_m)
-        with self.database.transaction() as session:
-            add_iteration(
+        trajectory = IterationTrajectory.from_log(log, desired_m).to_dict()
+        self.run.write(
+            lambda session: add_iteration(
                 session,
                 job_id=self.job_id,
                 iteration=self.iteration,
@@ -64,8 +67,9 @@ class Progress:
                 query_iteration=self.done_per_query.get(query_index, 0) + log.index,
                 metrics=IterationMetrics.from_log(log),
                 tp_w=tp.w.tolist(),
-                trajectory=trajectory.to_dict(),
+                trajectory=trajectory,
             )
+        )
         logger.info(
             "job %s: execution %d (query %d, %s): e_p %.4g m, mean error %.3f mm",
             self.job_id,
@@ -79,7 +83,6 @@ class Progress:
         self.check()
 
     def check(self) -> None:
-        with self.database.read() as session:
-            cancelled = is_cancel_requested(session, job_id=self.job_id)
-        if cancelled or self.should_abort():
+        """JobCancelledError if the job was cancelled; JobSupersededError if taken over."""
+        if self.run.cancel_requested() or self.should_abort():
             raise JobCancelledError

@@ -10,6 +10,7 @@ import pytest
 from db.engine import Database
 from db.repository import jobs as repo
 from server.experiments.reach import reach_offsets_m
+from server.jobs.claim import JobRun
 from server.jobs.progress import Progress
 from server.learning.demos import reach_dmp
 from server.learning.errors import InvalidInputError
@@ -71,7 +72,9 @@ def test_progress_stores_finite_iterations_and_skips_a_diverged_one(database: Da
         (result,) = learn(engine, [plan], config=LearningConfig(max_iterations=1))
     (log,) = result.trace
     job_id = _job(database)
-    progress = Progress(database, job_id)
+    run = JobRun.start(database, job_id, "test")
+    assert run is not None
+    progress = Progress(run)
     progress.record(0, plan, log)
     diverged = dataclasses.replace(log, e_p=math.nan, path_m=log.path_m * math.nan)
     progress.record(0, plan, diverged)
