@@ -136,9 +136,9 @@ def test_a_finished_job_never_changes_again(database: Database) -> None:
     assert all(JOB_TRANSITIONS[status] == frozenset() for status in TERMINAL_JOB_STATUSES)
     job_id = _job(database)
     _force_status(database, job_id, JobStatus.FAILED)
-    with pytest.raises(repo.JobTransitionError, match="failed; it cannot become succeeded"):
-        with database.transaction() as session:
-            repo.finish_job(session, job_id=job_id, status=JobStatus.SUCCEEDED)
+    refused = pytest.raises(repo.JobTransitionError, match="failed; it cannot become succeeded")
+    with refused, database.transaction() as session:
+        repo.finish_job(session, job_id=job_id, status=JobStatus.SUCCEEDED)
     with pytest.raises(repo.JobStateError), database.transaction() as session:
         repo.requeue(session, job_id=job_id)
     with pytest.raises(repo.JobStateError), database.transaction() as session:
