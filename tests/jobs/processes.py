@@ -108,3 +108,9 @@ def job_row(url: str, job_id: int) -> tuple[str, str | None, list[str], str | No
             return job.status, job.worker, list(job.status_history), job.failure_reason
     finally:
         database.close()
+
+
+def process_state(pid: int) -> str | None:
+    """``pid``'s state letter (R running, S sleeping, T stopped, Z zombie), None if gone."""
+    fields = _stat(pid)
+    return None if fields is None else fields[0]
