@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+from pathlib import Path
 from typing import get_args
 
 import pytest
@@ -42,3 +44,17 @@ def test_job_statuses_split_into_active_and_finished() -> None:
     assert not v.ACTIVE_JOB_STATUSES & v.FINISHED_JOB_STATUSES
     # interrupted is finished (the stream ends) but not terminal: resume continues it
     assert {v.JobStatus.INTERRUPTED} == v.FINISHED_JOB_STATUSES - v.TERMINAL_JOB_STATUSES
+
+
+def test_the_readme_lists_the_job_transitions_as_the_table_has_them() -> None:
+    """README.md's "Job statuses" lists JOB_TRANSITIONS: one bullet per status that may
+    change, and the final ones in its first sentence."""
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    section = readme.split("## Job statuses", 1)[1].split("\n## ", 1)[0]
+    listed = {
+        v.JobStatus(start): {v.JobStatus(name) for name in re.findall(r"`(\w+)`", targets)}
+        for start, targets in re.findall(r"^- `(\w+)` → (.+)$", section, re.M)
+    }
+    final = {v.JobStatus(name) for name in re.findall(r"`(\w+)`", section.split(" are final")[0])}
+    assert listed == {start: set(to) for start, to in v.JOB_TRANSITIONS.items() if to}
+    assert final == v.TERMINAL_JOB_STATUSES == {s for s, to in v.JOB_TRANSITIONS.items() if not to}

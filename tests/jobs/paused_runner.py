@@ -36,7 +36,7 @@ class Writes:
 
     def __init__(self) -> None:
         self.paused = False
-        self.counts = {"before": {"changed": 0, "commits": 0}, "after": {"changed": 0, "commits": 0}}
+        self.counts = {when: {"changed": 0, "commits": 0} for when in ("before", "after")}
 
     def _now(self) -> dict[str, int]:
         return self.counts["after" if self.paused else "before"]
