@@ -71,6 +71,11 @@ services:
     # One job at a time per container; scale with `--scale worker=N`. Workers also bring the
     # schema to head at start, so they need not wait for the API.
     command: ["cmpdb", "worker", "--concurrency", "1"]
+    environment:
+      <<: *cmpdb-env
+      # Learning runs below the API's priority on shared cores (10 is the default; 0: equal):
+      # 3 jobs beside the API cost 30 clients little latency (docs/benchmarks.md).
+      CMPDB_JOB_NICE: "10"
     deploy:
       replicas: 2
     # No HTTP port: a worker's liveness is its heartbeat, which the API's /api/v1/ready checks.

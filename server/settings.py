@@ -40,7 +40,8 @@ class Settings(BaseSettings):
     job_runner: Literal["embedded", "procrastinate", "none"] = "embedded"
     #: Worker processes of the embedded runner.
     job_workers: int = 2
-    #: CPU niceness added to the embedded worker processes (0-19; 0: the API's priority).
+    #: CPU niceness added to the processes that run jobs, embedded workers and `cmpdb worker`
+    #: alike (0-19; 0: the API's priority).
     #: Learning is throughput work beside a latency-bound API on the same cores: with 10, a
     #: busy API takes the CPU first and jobs use what is left.
     job_nice: int = Field(default=10, ge=0, le=19)

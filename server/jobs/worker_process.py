@@ -15,6 +15,7 @@ from multiprocessing.connection import Connection
 
 from server.jobs.execute import run_job
 from server.jobs.parent_death import follow_parent
+from server.jobs.priority import lower_priority
 from server.logs import configure_logging, log_fatal_signals
 
 log = logging.getLogger(__name__)
@@ -55,7 +56,6 @@ def serve_jobs(
 
 def configure_worker(nice: int, log_level: str, log_json: bool) -> None:
     """A worker's priority and logging (spawned: it has no logging until configured)."""
-    if nice > 0 and hasattr(os, "nice"):
-        os.nice(nice)  # below the API: its requests take the cores first (Settings.job_nice)
+    lower_priority(nice)  # below the API: its requests take the cores first
     configure_logging(log_level, json=log_json)  # MuJoCo's warnings included
     log_fatal_signals()

@@ -43,6 +43,28 @@ def serve(url: str, log_path: Path, **env: str) -> tuple[subprocess.Popen[bytes]
     return server, base
 
 
+def worker(url: str, log_path: Path, *args: str, **env: str) -> subprocess.Popen[bytes]:
+    """`cmpdb worker` on ``url`` (``args``: more of its options), logging to ``log_path``."""
+    command = [sys.executable, "-m", "server.cli.main", "worker", "--database-url", url, *args]
+    with log_path.open("ab") as log:
+        return subprocess.Popen(
+            command,
+            cwd=REPO_ROOT,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            env={**os.environ, **env},
+        )
+
+
+def thread_niceness(pid: int) -> dict[int, int]:
+    """The niceness of each thread of ``pid`` (Linux keeps one per thread), by thread id."""
+    found: dict[int, int] = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        with contextlib.suppress(OSError), open(f"/proc/{pid}/task/{tid}/stat") as stat:
+            found[int(tid)] = int(stat.read().rsplit(")", 1)[1].split()[16])  # field 19
+    return found
+
+
 def _stat(pid: int) -> list[str] | None:
     """/proc/PID/stat's fields after the command name (state first), None if gone."""
     try:

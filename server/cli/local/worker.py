@@ -25,13 +25,17 @@ def worker(
     ] = None,
 ) -> None:
     """Take learning jobs from the PostgreSQL queue until stopped."""
+    from server.jobs.priority import lower_priority
+    from server.settings import Settings, redacted_url
+
+    settings = Settings()
+    # Below the API on shared cores, as embedded workers are (CMPDB_JOB_NICE).
+    lower_priority(settings.job_nice)
     from db.engine import Database
     from db.migrate import upgrade
     from server.jobs.distributed import run_worker
     from server.logs import configure_logging
-    from server.settings import Settings, redacted_url
 
-    settings = Settings()
     configure_logging(
         (log_level or settings.log_level).upper(),
         json=settings.log_json if log_json is None else log_json,
