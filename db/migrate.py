@@ -10,8 +10,9 @@ from alembic.config import Config
 from sqlalchemy import Engine, text
 
 ALEMBIC_INI = Path(__file__).with_name("alembic.ini")
-#: Arbitrary key of the PostgreSQL advisory lock held while upgrading.
-_LOCK_KEY = 0x434D5044  # "CMPD"
+#: Arbitrary key of the PostgreSQL advisory lock held while upgrading; procrastinate's schema
+#: step (server/jobs/distributed.py) takes the same one, so a first start is one at a time.
+SCHEMA_LOCK_KEY = 0x434D5044  # "CMPD"
 
 
 def alembic_config(url: str | None = None) -> Config:
@@ -38,7 +39,7 @@ def _migrate(engine: Engine, step: Callable[[Config, str], None], revision: str)
     locked = engine.execution_options(cmpdb_sqlite_begin="IMMEDIATE")
     with locked.begin() as connection:
         if connection.dialect.name == "postgresql":
-            connection.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": _LOCK_KEY})
+            connection.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": SCHEMA_LOCK_KEY})
         config.attributes["connection"] = connection
         step(config, revision)
 

@@ -10,13 +10,15 @@ from __future__ import annotations
 import asyncio
 import logging
 
+from db.migrate import SCHEMA_LOCK_KEY
 from server.extras import needs
 from server.jobs.execute import run_job
 
 with needs("team", "the procrastinate job runner (team mode)"):
     import procrastinate
     import procrastinate.jobs
-    from psycopg.errors import DuplicateObject, DuplicateTable
+    import procrastinate.schema
+    import psycopg
 
 log = logging.getLogger(__name__)
 QUEUE = "cmpdb"
@@ -50,19 +52,22 @@ def make_app(database_url: str, *, sync: bool = False) -> procrastinate.App:
 
 
 def ensure_schema(database_url: str) -> None:
-    """Apply procrastinate's tables once per database (idempotent)."""
-    app = make_app(database_url, sync=True)
-    with app.open():
-        connector = app.connector
-        exists = connector.execute_query_one(
-            "SELECT to_regclass('procrastinate_jobs') IS NOT NULL AS present"
-        )
-        if exists and exists["present"]:
+    """Apply procrastinate's tables once per database.
+
+    APIs and workers that start together on an empty database take turns under the schema's
+    advisory lock (the one Alembic upgrades hold): the first applies it, the others find it.
+    Unlocked, two of them created the same types at once ("UniqueViolation", wrapped by
+    procrastinate as "ConnectorException: Database error.").
+    """
+    with psycopg.connect(conninfo(database_url), autocommit=True) as connection:
+        # Session-level: released when the connection closes, even if applying fails.
+        connection.execute("SELECT pg_advisory_lock(%s)", (SCHEMA_LOCK_KEY,))
+        found = connection.execute("SELECT to_regclass('procrastinate_jobs') IS NOT NULL")
+        if (row := found.fetchone()) and row[0]:
             return
-        try:
-            app.schema_manager.apply_schema()
-        except (DuplicateObject, DuplicateTable):  # another process applied it first
-            log.info("procrastinate schema applied concurrently")
+        with connection.transaction():  # all of it or nothing, for the next one to retry
+            connection.execute(procrastinate.schema.SchemaManager.get_schema())
+        log.info("procrastinate schema applied")
 
 
 class ProcrastinateRunner:

@@ -22,6 +22,17 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 def serve(url: str, log_path: Path, **env: str) -> tuple[subprocess.Popen[bytes], str]:
     """`cmpdb serve` on ``url`` in a session of its own (so that killing it kills only it);
     returns the process and its API base URL once it answers."""
+    server, base = spawn_serve(url, log_path, **env)
+    try:
+        wait_until_up(base, server, timeout_s=60.0)
+    except Exception:
+        kill_tree(server.pid, descendants(server.pid))
+        raise
+    return server, base
+
+
+def spawn_serve(url: str, log_path: Path, **env: str) -> tuple[subprocess.Popen[bytes], str]:
+    """`cmpdb serve` as :func:`serve` starts it, returned at once: (process, API base URL)."""
     port = free_port()
     command = [sys.executable, "-m", "server.cli.main", "serve", "--port", str(port)]
     command += ["--database-url", url, "--viewer-port", "0"]
@@ -34,13 +45,7 @@ def serve(url: str, log_path: Path, **env: str) -> tuple[subprocess.Popen[bytes]
             start_new_session=True,
             env={**os.environ, **env},
         )
-    base = f"http://127.0.0.1:{port}/api/v1"
-    try:
-        wait_until_up(base, server, timeout_s=60.0)
-    except Exception:
-        kill_tree(server.pid, descendants(server.pid))
-        raise
-    return server, base
+    return server, f"http://127.0.0.1:{port}/api/v1"
 
 
 def worker(url: str, log_path: Path, *args: str, **env: str) -> subprocess.Popen[bytes]:
