@@ -9,13 +9,17 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import os
+from collections.abc import Callable
 
 from db.migrate import SCHEMA_LOCK_KEY
 from server.extras import needs
 from server.jobs.execute import run_job
+from server.jobs.team_worker import TeamWorker
 
 with needs("team", "the procrastinate job runner (team mode)"):
     import procrastinate
+    import procrastinate.exceptions
     import procrastinate.jobs
     import procrastinate.schema
     import psycopg
@@ -36,10 +40,12 @@ def conninfo(database_url: str) -> str:
 def make_app(database_url: str, *, sync: bool = False) -> procrastinate.App:
     """The worker's app (async connector) or, with ``sync``, the API's (defers from threads)."""
     info = conninfo(database_url)
+    # A worker's connections say whose they are in pg_stat_activity (operators, tests).
+    named = {"application_name": f"cmpdb worker {os.getpid()}"}
     connector = (
         procrastinate.SyncPsycopgConnector(conninfo=info)
         if sync
-        else procrastinate.PsycopgConnector(conninfo=info)
+        else procrastinate.PsycopgConnector(conninfo=info, kwargs=named)
     )
     app = procrastinate.App(connector=connector)
 
@@ -113,36 +119,50 @@ def run_worker(database_url: str, *, concurrency: int = 1, wait: bool = True) ->
     """Process jobs until stopped (``wait=False``: until the queue is empty), and take over
     the jobs of workers that stopped heartbeating."""
     ensure_schema(database_url)
-    asyncio.run(_work(database_url, concurrency=concurrency, wait=wait))
+    try:
+        asyncio.run(_work(database_url, concurrency=concurrency, wait=wait))
+    except procrastinate.exceptions.ConnectorException as exc:  # a query of the loop itself
+        log.critical("cmpdb worker exits: its job queue failed (%r)", exc)
+        raise
 
 
 #: Worker heartbeat period and the silence after which a worker counts as dead [s]: a job
 #: whose worker died is running again elsewhere within STALLED_S + TAKEOVER_POLL_S (+ the
-#: time to fetch it), well under a minute.
+#: time to fetch it), well under a minute. A worker that cannot write its heartbeat for
+#: LOST_S exits (heartbeat.py): before STALLED_S, so a job never has two live runners.
 HEARTBEAT_S = 5.0
 STALLED_S = 20.0
+LOST_S = 12.0
 TAKEOVER_POLL_S = 5.0
 
 
 async def _work(database_url: str, *, concurrency: int, wait: bool) -> None:
     app = make_app(database_url)
     async with app.open_async():
-        takeover = asyncio.create_task(_take_over_stalled_jobs(app, database_url))
+        worker = TeamWorker(
+            app=app,
+            queues=[QUEUE],
+            concurrency=concurrency,
+            wait=wait,
+            update_heartbeat_interval=HEARTBEAT_S,
+            stalled_worker_timeout=STALLED_S,
+            lost_after_s=LOST_S,
+        )
+        takeover = asyncio.create_task(
+            _take_over_stalled_jobs(app, database_url, own=worker.running_job_ids)
+        )
         try:
-            await app.run_worker_async(
-                queues=[QUEUE],
-                concurrency=concurrency,
-                wait=wait,
-                update_heartbeat_interval=HEARTBEAT_S,
-                stalled_worker_timeout=STALLED_S,
-            )
+            await worker.run()
         finally:
             takeover.cancel()
 
 
-async def _take_over_stalled_jobs(app: procrastinate.App, database_url: str) -> None:
+async def _take_over_stalled_jobs(
+    app: procrastinate.App, database_url: str, *, own: Callable[[], set[int]]
+) -> None:
     """Every TAKEOVER_POLL_S: the jobs procrastinate sees as stalled (their worker's heartbeat
-    is older than STALLED_S) go back to our queue with ``resume`` and are retried."""
+    is older than STALLED_S) go back to our queue with ``resume`` and are retried. Never the
+    ones this worker runs itself (``own``), whatever its row says: it is alive."""
     while True:
         await asyncio.sleep(TAKEOVER_POLL_S)
         try:
@@ -150,7 +170,8 @@ async def _take_over_stalled_jobs(app: procrastinate.App, database_url: str) -> 
                 queue=QUEUE, task_name=TASK, seconds_since_heartbeat=STALLED_S
             )
             for job in stalled:
-                await _take_over(app, database_url, job)
+                if job.id not in own():
+                    await _take_over(app, database_url, job)
         except asyncio.CancelledError:
             raise
         except Exception:  # the next round tries again; the worker itself goes on
