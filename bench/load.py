@@ -88,16 +88,17 @@ def _executions(base: str, job_id: int) -> int:
     return int(response.json()["iterations_done"])
 
 
-def _start_job(base: str) -> int:
+def _start_job(base: str, offset_x_m: float = 0.14) -> int:
     from server.learning.demos import min_jerk_demo
     from server.learning.robots import load_robot
 
     home = load_robot("coman_arm").home_ee_position_m()
-    times, positions = min_jerk_demo(home, home + np.array([0.14, 0.0, 0.0]), 1.5, 200.0)
+    goal = home + np.array([offset_x_m, 0.0, 0.0])
+    times, positions = min_jerk_demo(home, goal, 1.5, 200.0)
     body = {
         "robot": "coman_arm",
         "name": "load",
-        "query": [0.14, 0.0],
+        "query": [offset_x_m, 0.0],
         "query_space": "goal_offset",
         "demonstration": {"times": times.tolist(), "positions": positions.tolist()},
     }
@@ -115,11 +116,13 @@ def _start_job(base: str) -> int:
         return int(job.json()["id"])
 
 
-async def _load(base: str, ids: list[int]) -> tuple[dict[str, list[float]], int, float]:
+async def _load(
+    base: str, ids: list[int], *, clients: int = CLIENTS, duration_s: float = DURATION_S
+) -> tuple[dict[str, list[float]], int, float]:
     latencies: dict[str, list[float]] = {op: [] for op in OPS}
     errors = 0
     started = time.perf_counter()
-    deadline = started + DURATION_S
+    deadline = started + duration_s
 
     async def client_loop(seed: int) -> None:
         nonlocal errors
@@ -138,7 +141,7 @@ async def _load(base: str, ids: list[int]) -> tuple[dict[str, list[float]], int,
                 else:
                     errors += 1
 
-    await asyncio.gather(*(client_loop(seed) for seed in range(CLIENTS)))
+    await asyncio.gather(*(client_loop(seed) for seed in range(clients)))
     return latencies, errors, time.perf_counter() - started
 
 
