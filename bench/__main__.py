@@ -25,6 +25,7 @@ SUITES: list[str] = [
     "viewer",
     "jobs",
     "load",
+    "team_load",
     "expand200",
     "report",
 ]

@@ -4,9 +4,9 @@ processes each learn a job on the same host, at CMPDB_JOB_NICE 0 and 10 (issue 2
 The service is team mode (``job_runner=procrastinate``) on a throwaway PostgreSQL database
 seeded as bench/load.py seeds its SQLite one (1,000 untrained and 200 learned CMPs). Three
 phases of ``DURATION_S`` each, with bench/load.py's clients and operations: no jobs (the
-baseline), then 3 workers at nice 0 and 3 at nice 10, each running one learning job (1.5 s
-reach, e_c out of reach) for the whole phase. Jobs are cancelled and workers stopped
-between phases. Needs PostgreSQL (CMPDB_BENCH_POSTGRES_URL, else root@ or postgres@
+baseline: 3 idle workers), then 3 workers at nice 0 and 3 at nice 10, each running one
+learning job (1.5 s reach, e_c out of reach) for the whole phase. Jobs are cancelled and the
+nice-0 workers stopped before the nice-10 ones start. Needs PostgreSQL (CMPDB_BENCH_POSTGRES_URL, else root@ or postgres@
 127.0.0.1:5432/test, as the tests).
 
 Keys, per phase ``idle``, ``nice0``, ``nice10``: ``team_load_p50_ms_<phase>`` and
@@ -38,7 +38,7 @@ from bench.service import serving_process
 
 CLIENTS = 30
 JOBS = 3
-DURATION_S = 20.0
+DURATION_S = 12.0
 N_LEARNED = 200
 #: Reaches of 14, 12 and 10 cm: three CMPs of their own.
 OFFSETS_M = (0.14, 0.12, 0.10)
@@ -50,23 +50,35 @@ _ADMIN_CANDIDATES = (
 
 def run() -> dict[str, float]:
     with _throwaway_database() as url:
-        ids = seed_untrained(url)
-        rng = np.random.default_rng(7)
-        seed_learned(url, LO + rng.uniform(size=(N_LEARNED, 4)) * (HI - LO), create_robot=False)
-        env = {"CMPDB_JOB_RUNNER": "procrastinate"}
-        figures: dict[str, float] = {}
-        with serving_process(url, env=env) as (base, _server):
-            asyncio.run(_load(base, ids, clients=1, duration_s=1.0))  # GPR fitted, warm
-            figures |= _phase("idle", base, ids)
-            for nice in (0, 10):
-                with _workers(url, nice):
-                    jobs = [_start_job(base, offset) for offset in OFFSETS_M]
-                    _wait_running(base, jobs)
-                    before = sum(_executions(base, job) for job in jobs)
-                    figures |= _phase(f"nice{nice}", base, ids)
-                    done = sum(_executions(base, job) for job in jobs) - before
-                    figures[f"team_load_job_executions_per_s_nice{nice}"] = done / DURATION_S
-                    _cancel(base, jobs)
+        # The first workers start (and migrate) while the database is seeded and the API
+        # starts: nothing is measured yet. Idle, they only poll the queue.
+        workers = _start_workers(url, nice=0)
+        try:
+            ids = seed_untrained(url)
+            rng = np.random.default_rng(7)
+            learned = LO + rng.uniform(size=(N_LEARNED, 4)) * (HI - LO)
+            seed_learned(url, learned, create_robot=False)
+            with serving_process(url, env={"CMPDB_JOB_RUNNER": "procrastinate"}) as (base, _):
+                asyncio.run(_load(base, ids, clients=1, duration_s=1.0))  # GPR fitted, warm
+                figures = _phase("idle", base, ids)
+                figures |= _jobs_phase(0, base, ids)
+                _stop_workers(workers)
+                workers = _start_workers(url, nice=10)
+                figures |= _jobs_phase(10, base, ids)
+        finally:
+            _stop_workers(workers)
+    return figures
+
+
+def _jobs_phase(nice: int, base: str, ids: list[int]) -> dict[str, float]:
+    """The clients' phase while each worker (at ``nice``) learns a job of its own."""
+    jobs = [_start_job(base, offset) for offset in OFFSETS_M]
+    _wait_running(base, jobs)
+    before = sum(_executions(base, job) for job in jobs)
+    figures = _phase(f"nice{nice}", base, ids)
+    done = sum(_executions(base, job) for job in jobs) - before
+    figures[f"team_load_job_executions_per_s_nice{nice}"] = done / DURATION_S
+    _cancel(base, jobs)
     return figures
 
 
@@ -83,25 +95,25 @@ def _phase(name: str, base: str, ids: list[int]) -> dict[str, float]:
     }
 
 
-@contextmanager
-def _workers(url: str, nice: int) -> Iterator[None]:
+def _start_workers(url: str, *, nice: int) -> list[subprocess.Popen[bytes]]:
     command = [sys.executable, "-m", "server.cli.main", "worker", "--database-url", url]
     env = {**os.environ, "CMPDB_JOB_NICE": str(nice), "CMPDB_LOG_LEVEL": "WARNING"}
-    workers = [
+    return [
         subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         for _ in range(JOBS)
     ]
-    try:
-        yield
-    finally:
-        for worker in workers:
-            worker.terminate()  # its job is cancelled first: it stops at once
-        for worker in workers:
-            try:
-                worker.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                worker.kill()
-                worker.wait()
+
+
+def _stop_workers(workers: list[subprocess.Popen[bytes]]) -> None:
+    """SIGTERM, once their jobs are cancelled: idle, they stop at once."""
+    for worker in workers:
+        worker.terminate()
+    for worker in workers:
+        try:
+            worker.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            worker.kill()
+            worker.wait()
 
 
 def _wait_running(base: str, jobs: list[int], timeout_s: float = 120.0) -> None:
