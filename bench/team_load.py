@@ -6,8 +6,8 @@ seeded as bench/load.py seeds its SQLite one (1,000 untrained and 200 learned CM
 phases of ``DURATION_S`` each, with bench/load.py's clients and operations: no jobs (the
 baseline: 3 idle workers), then 3 workers at nice 0 and 3 at nice 10, each running one
 learning job (1.5 s reach, e_c out of reach) for the whole phase. Jobs are cancelled and the
-nice-0 workers stopped before the nice-10 ones start. Needs PostgreSQL (CMPDB_BENCH_POSTGRES_URL, else root@ or postgres@
-127.0.0.1:5432/test, as the tests).
+nice-0 workers stopped before the nice-10 ones start. Needs PostgreSQL
+(CMPDB_BENCH_POSTGRES_URL, else root@ or postgres@127.0.0.1:5432/test, as the tests).
 
 Keys, per phase ``idle``, ``nice0``, ``nice10``: ``team_load_p50_ms_<phase>`` and
 ``team_load_p99_ms_<phase>`` (every operation together), ``team_load_rps_<phase>``,

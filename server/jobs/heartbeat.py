@@ -5,8 +5,9 @@ under it, say): the worker then stops taking jobs but waits, without a heartbeat
 job it runs, and STALLED_S later every worker's stalled-job loop, its own included, takes
 that job over while it still runs. Here a failed write is retried on a fresh pooled
 connection; a worker that has written none for ``lost_s`` (shorter than STALLED_S: before
-anyone may take its jobs over), or whose row is gone (pruned as stalled: its jobs are no
-longer its own), exits with EXIT_HEARTBEAT_LOST so that its supervisor starts a new one.
+anyone may take its jobs over; a paused process counts too), or whose row is gone (pruned as
+stalled: its jobs are no longer its own), exits with EXIT_HEARTBEAT_LOST so that its
+supervisor starts a new one.
 """
 
 from __future__ import annotations
@@ -39,7 +40,9 @@ async def keep_beating(
     """Call ``beat`` every ``interval_s`` [s], forever; after a failed one, every ``retry_s``.
 
     ``beat`` writes the heartbeat and answers whether this worker's row still exists. Raises
-    HeartbeatLostError once the row is gone, or when no beat has succeeded for ``lost_s``.
+    HeartbeatLostError once the row is gone, or once ``lost_s`` have passed since the last
+    beat that succeeded, even if the next one does: a process paused that long (SIGSTOP, a
+    frozen VM) may already have had its jobs taken over.
     """
     last_ok = clock()
     wait_s = interval_s
@@ -48,19 +51,21 @@ async def keep_beating(
         left_s = lost_s - (clock() - last_ok)
         try:  # a hung connection counts as a failed one: it must not stop the count
             present = await asyncio.wait_for(beat(), timeout=max(min(interval_s, left_s), 0.1))
+            error = None
         except Exception as exc:
-            silent_s = clock() - last_ok
-            if silent_s >= lost_s:
-                raise HeartbeatLostError(
-                    f"no heartbeat written for {silent_s:.1f} s (last error: {exc!r})"
-                ) from exc
-            log.warning("heartbeat not written (%r); retrying on a new connection", exc)
-            wait_s = retry_s
-            continue
+            present, error = True, exc
+        silent_s = clock() - last_ok
         if not present:
             raise HeartbeatLostError("this worker's row is gone (pruned as stalled by another)")
+        if silent_s >= lost_s:
+            cause = f"last error: {error!r}" if error else "was the process paused?"
+            raise HeartbeatLostError(f"no heartbeat written for {silent_s:.1f} s ({cause})")
+        if error is not None:
+            log.warning("heartbeat not written (%r); retrying on a new connection", error)
+            wait_s = retry_s
+            continue
         if wait_s != interval_s:
-            log.info("heartbeat written again after %.1f s", clock() - last_ok)
+            log.info("heartbeat written again after %.1f s", silent_s)
         last_ok, wait_s = clock(), interval_s
 
 

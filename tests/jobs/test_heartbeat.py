@@ -10,10 +10,12 @@ import time
 from types import SimpleNamespace
 from typing import Any
 
+import procrastinate.worker
 import pytest
 
 from server.jobs import distributed
 from server.jobs.heartbeat import HeartbeatLostError, keep_beating
+from server.jobs.team_worker import TeamWorker
 
 INTERVAL_S, RETRY_S, LOST_S = 0.05, 0.01, 0.3
 #: Scheduling slack on a loaded 2-core machine [s].
@@ -61,6 +63,34 @@ def test_no_heartbeat_for_lost_s_ends_it(failure: object) -> None:
         asyncio.run(_keep(beat, 5.0))
     elapsed_s = time.monotonic() - started
     assert LOST_S <= elapsed_s < LOST_S + INTERVAL_S + SLACK_S, elapsed_s
+
+
+def test_a_pause_longer_than_lost_s_ends_it_though_the_next_beat_works() -> None:
+    jump_s = [0.0]
+    beat, called = _beats([True, True])
+
+    async def paused_beat() -> bool:
+        if len(called) == 2:
+            jump_s[0] = 2 * LOST_S  # as if SIGSTOPped between two beats
+        return await beat()
+
+    def clock() -> float:
+        return time.monotonic() + jump_s[0]
+
+    loop = keep_beating(
+        paused_beat, interval_s=INTERVAL_S, retry_s=RETRY_S, lost_s=LOST_S, clock=clock
+    )
+    with pytest.raises(HeartbeatLostError, match="paused"):
+        asyncio.run(asyncio.wait_for(loop, 5.0))
+    assert len(called) == 3  # two on time, the third one after the pause
+
+
+def test_team_worker_replaces_procrastinates_heartbeat() -> None:
+    # TeamWorker overrides private names of procrastinate's Worker (pinned in constraints.txt):
+    # an upgrade that renames them fails here, not silently on a team's workers.
+    assert callable(vars(procrastinate.worker.Worker).get("_update_heartbeat"))
+    worker = TeamWorker(app=distributed.make_app("postgresql://nowhere/x"), lost_after_s=1.0)
+    assert worker.running_job_ids() == set()
 
 
 def test_a_missing_worker_row_ends_it_at_once() -> None:
