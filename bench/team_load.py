@@ -106,6 +106,7 @@ def _start_workers(url: str, *, nice: int) -> list[subprocess.Popen[bytes]]:
 
 def _stop_workers(workers: list[subprocess.Popen[bytes]]) -> None:
     """SIGTERM, once their jobs are cancelled: idle, they stop at once."""
+    exited = [worker.returncode for worker in workers if worker.poll() is not None]
     for worker in workers:
         worker.terminate()
     for worker in workers:
@@ -114,6 +115,8 @@ def _stop_workers(workers: list[subprocess.Popen[bytes]]) -> None:
         except subprocess.TimeoutExpired:
             worker.kill()
             worker.wait()
+    if exited:  # a figure measured without all of its jobs is no figure
+        raise RuntimeError(f"team_load: workers exited during the run ({exited})")
 
 
 def _wait_running(base: str, jobs: list[int], timeout_s: float = 120.0) -> None:
