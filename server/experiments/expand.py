@@ -74,6 +74,7 @@ class ExpandReport:
                 "order": list(self.order),
                 "provenance": [step.provenance for step in self.warm],
                 "initial_std": [step.initial_std for step in self.warm],
+                "variance_ratio": [step.initial_variance_ratio for step in self.warm],
                 "mean_error_m": [[log.mean_error_m for log in s.result.trace] for s in self.warm],
             },
             "ratio": self.ratio,
@@ -84,6 +85,7 @@ class ExpandReport:
                 "mean_error_m": self.interior.result.trace[0].mean_error_m,
                 "final_mean_error_m": self.interior.result.final.mean_error_m,
                 "provenance": self.interior.provenance,
+                "variance_ratio": self.interior.initial_variance_ratio,
             },
         }
 

@@ -33,6 +33,7 @@ from server.learning.sim.engine import PerStepEngine
 from server.learning.sim.plan import ExecutionPlan
 from server.learning.tp import TorquePrimitive
 from server.learning.validation import FloatArray
+from server.learning.warm_start import warm_start_p0
 
 PROVENANCE_ZERO = "zero"
 PROVENANCE_GENERALIZED = "generalized"
@@ -44,13 +45,16 @@ T = TypeVar("T")
 @dataclass(frozen=True)
 class Start:
     """A query's first TP and DMP: the GPR estimate over ``n_examples`` CMPs (eq. 16), or
-    None for both (and ``std`` inf) when the database is empty."""
+    None for both (and ``std`` inf) when the database is empty. ``variance_ratio``: the
+    estimate's ``Generalization.variance_ratio`` (1 without one), which scales the P_0 its
+    learning starts from (``warm_start.warm_start_p0``)."""
 
     query: FloatArray
     tp: TorquePrimitive | None = field(repr=False)
     dmp: Dmp | None = field(repr=False)
     std: float
     n_examples: int
+    variance_ratio: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -62,6 +66,8 @@ class ExpansionStep:
     initial_std: float
     result: LearningResult = field(repr=False)
     cmp: Cmp | None = field(repr=False)
+    #: The start's ``variance_ratio`` (1: learned from a cold start's P_0).
+    initial_variance_ratio: float = 1.0
 
     @property
     def provenance(self) -> str:
@@ -102,9 +108,9 @@ def generalized_starts(
     starts = []
     for c in cs:
         estimate = model.predict(c)
-        starts.append(
-            Start(c, estimate.cmp.tp, estimate.cmp.dmp, estimate.std_scalar, len(database))
-        )
+        tp, dmp = estimate.cmp.tp, estimate.cmp.dmp
+        n = len(database)
+        starts.append(Start(c, tp, dmp, estimate.std_scalar, n, estimate.variance_ratio))
     return starts
 
 
@@ -128,8 +134,9 @@ def learn_round(
     """Execute or learn one round's queries side by side, from their ``starts``.
 
     ``plans[k]`` is the movement of ``starts[k]``. A generalized estimate is first executed
-    as it is (``check_first``): it is stored at once if it meets e_c. The steps hold the
-    converged CMPs; adding them is the caller's. ``iter_callback(k, iteration, log)``.
+    as it is (``check_first``): it is stored at once if it meets e_c, else learned from
+    the P_0 its variance ratio gives (``warm_start_p0``). The steps hold the converged
+    CMPs; adding them is the caller's. ``iter_callback(k, iteration, log)``.
     """
     if len(plans) != len(starts):
         raise InvalidInputError("plans", "needs one plan per start")
@@ -142,12 +149,23 @@ def learn_round(
         for start, plan in zip(starts, plans, strict=True)
     ]
     check_first = generalized == {True}
+    p0s = [
+        warm_start_p0(start.variance_ratio, config, plan)
+        for start, plan in zip(starts, plans, strict=True)
+    ]
     results = learn(
-        engine, plans, tps, config, check_first=check_first, iter_callback=iter_callback
+        engine,
+        plans,
+        tps,
+        config,
+        check_first=check_first,
+        initial_p0=p0s,
+        iter_callback=iter_callback,
     )
     steps = []
     for start, plan, result in zip(starts, plans, results, strict=True):
-        step = ExpansionStep(start.query, start.n_examples, start.std, result, cmp=None)
+        ratio = start.variance_ratio
+        step = ExpansionStep(start.query, start.n_examples, start.std, result, None, ratio)
         if result.converged:
             metadata = {
                 QUERY_SPACE_KEY: space.to_dict(),
@@ -157,7 +175,7 @@ def learn_round(
                 "iterations": result.iterations,
             }
             cmp = Cmp(dmp=plan.dmp, tp=result.tp, c=start.query, metadata=metadata)
-            step = ExpansionStep(start.query, start.n_examples, start.std, result, cmp=cmp)
+            step = ExpansionStep(start.query, start.n_examples, start.std, result, cmp, ratio)
         steps.append(step)
     return steps
 

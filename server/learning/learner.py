@@ -11,6 +11,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from server.learning.error_metric import e_c_m
 from server.learning.errors import InvalidInputError
@@ -25,11 +26,6 @@ from server.learning.validation import FloatArray, positive
 #: become unstable (the weights cannot run away: the engine keeps them within the motors'
 #: limits; docs/decisions/divergence.md).
 BLOWUP_FACTOR = 10.0
-#: A generalized estimate whose fixed-TP execution is within this many times e_c is treated
-#: as a TP learned once (``_as_learned_once``); a worse one, an extrapolation far from the
-#: examples, is learned from P_0, whose larger gains get there sooner.
-# why: with 3, 13 of 34 such starts of bench/expand200 stalled (docs/decisions/warm-start.md)
-WARM_START_BELOW = 10.0
 #: The largest e_c / L a run may stop at [m]: a mean tracking error of 10 cm per step is no
 #: tracking at all (the arms reach 0.4 m and 1.3 m), so a larger threshold is a mistake in
 #: e_c (a total given for a mean, or millimetres for metres), not a goal.
@@ -169,14 +165,6 @@ def _log(
     )
 
 
-def _as_learned_once(regression: RecursiveRegression, plan: ExecutionPlan) -> None:
-    """Advance P by one execution of eq. 11 (weights untouched): the covariance of a TP
-    learned once. A good estimate (a generalized TP close to e_c) is not a blank TP: from
-    P_0 the first learning execution's gains are those of learning from zero and undo it
-    (docs/decisions/warm-start.md)."""
-    regression.shared_iteration_gains(plan.schedule(regression.lam))
-
-
 def _divergence(record: ExecutionRecord, history: list[float], patience: int) -> str | None:
     if not record.is_finite():
         return "diverged: the simulation became unstable (non-finite or reset by MuJoCo)"
@@ -214,6 +202,7 @@ def learn(
     config: LearningConfig | None = None,
     *,
     check_first: bool = False,
+    initial_p0: Sequence[ArrayLike] | None = None,
     iter_callback: Callable[[int, int, IterationLog], None] | None = None,
 ) -> list[LearningResult]:
     """Learn one TP per plan; ``iter_callback(plan_index, iteration, log)`` after each run.
@@ -223,9 +212,10 @@ def learn(
     end-of-execution TP is then executed once more with fixed weights: if that check meets
     e_c, it is the result (the TP that met e_c), else learning goes on from it.
     ``check_first``: the first execution is such a check of the initial TP (a generalized
-    estimate is stored at once when it meets e_c; within WARM_START_BELOW x e_c, learning
-    from it starts as from a TP learned once, see ``_as_learned_once``). All plans run
-    side by side on the engine. The callback sees every execution once.
+    estimate is stored at once when it meets e_c). ``initial_p0``: P_0 of eq. 11 per plan,
+    a float or Shape (N,) per basis (a generalized start's, ``warm_start.warm_start_p0``);
+    None: ``config.p0`` for all. All plans run side by side on the engine. The callback
+    sees every execution once.
     """
     config = config or LearningConfig()
     M = engine.plant.n_joints
@@ -234,7 +224,12 @@ def learn(
         raise InvalidInputError("initial_tps", "needs one TP per plan")
     for plan, tp in zip(plans, tps, strict=True):
         plan.check_tp(tp)
-    regressions = [RecursiveRegression(tp.w, P0=config.p0, lam=config.lam) for tp in tps]
+    p0s = list(initial_p0) if initial_p0 is not None else [config.p0] * len(plans)
+    if len(p0s) != len(plans):
+        raise InvalidInputError("initial_p0", "needs one P_0 per plan")
+    regressions = [
+        RecursiveRegression(tp.w, P0=p0, lam=config.lam) for tp, p0 in zip(tps, p0s, strict=True)
+    ]
     traces: list[list[IterationLog]] = [[] for _ in plans]
     results: list[LearningResult | None] = [None] * len(plans)
     checking = [check_first] * len(plans)
@@ -261,8 +256,6 @@ def learn(
             elif iteration + 1 == config.max_iterations:
                 stop(i, before, False, _out_of_executions(iteration + 1, log, learned, e_cs[i]))
             else:
-                if not learned and iteration == 0 and log.e_p < WARM_START_BELOW * e_cs[i]:
-                    _as_learned_once(regressions[i], plans[i])
                 tps[i] = before.with_weights(record.w_end)
                 # A learning execution (nearly) met e_c: check its end TP with weights fixed.
                 checking[i] = learned and log.e_p < config.check_below * e_cs[i]

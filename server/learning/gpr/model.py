@@ -53,7 +53,7 @@ from sklearn.gaussian_process import GaussianProcessRegressor
 from server.learning.cmp import Cmp
 from server.learning.errors import InvalidInputError
 from server.learning.gpr.exact import ExactPosterior
-from server.learning.gpr.hyper import JITTER, KernelParams
+from server.learning.gpr.hyper import JITTER, NOISE_INITIAL, KernelParams
 from server.learning.gpr.layout import CmpStd, OutputLayout
 from server.learning.gpr.local import LocalPosterior
 from server.learning.gpr.posterior import Posterior
@@ -71,12 +71,20 @@ __all__ = ["PRIOR_STD", "Generalization", "GprModel", "min_examples_to_fit"]
 
 @dataclass(frozen=True)
 class Generalization:
-    """A predicted CMP (``c`` = the query) with its predictive std in original units."""
+    """A predicted CMP (``c`` = the query) with its predictive std in original units.
+
+    ``variance_ratio`` = (sigma^2 + sigma_n^2) / (s^2 + sigma_n^2), sigma = ``std_scalar``:
+    the predictive variance of the outputs (the TP weights among them) at the query over
+    their prior variance, noise included in both. It is the share of the prior's uncertainty
+    left after the examples: 1 far from them, sigma_n^2 / (s^2 + sigma_n^2) at one of their
+    queries. The output normalisation cancels in the ratio, so it holds for every weight.
+    """
 
     cmp: Cmp
     std: CmpStd
     std_scalar: float
     n_examples: int
+    variance_ratio: float = 1.0
 
     def to_dict(self) -> dict[str, Any]:
         """``{"dmp", "tp", "std", "std_scalar", "n_examples"}``, JSON-ready."""
@@ -319,7 +327,19 @@ class GprModel:
             std=self.layout.to_std(y_std, y),
             std_scalar=sigma,
             n_examples=self.n_examples,
+            variance_ratio=self.variance_ratio(sigma),
         )
+
+    def variance_ratio(self, std_scalar: float) -> float:
+        """``Generalization.variance_ratio`` for a latent std ``std_scalar``, in (0, 1].
+
+        Without fitted hyperparameters (one example, or no output varies) the default
+        kernel's s^2 = PRIOR_STD^2 and sigma_n^2 = NOISE_INITIAL stand in."""
+        params = self.state.params
+        s2, noise = PRIOR_STD**2, NOISE_INITIAL
+        if params is not None:
+            s2, noise = params.amplitude, params.noise
+        return float(min(1.0, (std_scalar**2 + noise) / (s2 + noise)))
 
 
 def _arrays(
