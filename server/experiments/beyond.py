@@ -27,12 +27,18 @@ from server.learning.sim.factory import make_engine
 from server.learning.sim.plan import plans_for
 from server.learning.tp import TorquePrimitive
 from server.learning.validation import FloatArray
+from server.learning.warm_start import warm_start_p0
 
 
 def _learn_query(
-    robot: Robot, c: FloatArray, config: LearningConfig, tp0: TorquePrimitive | None = None
+    robot: Robot,
+    c: FloatArray,
+    config: LearningConfig,
+    tp0: TorquePrimitive | None = None,
+    variance_ratio: float = 1.0,
 ) -> tuple[LearningResult, Cmp]:
-    """Learn the reach of query c = (dx, dy[, duration_s, payload_kg])."""
+    """Learn the reach of query c = (dx, dy[, duration_s, payload_kg]); from ``tp0``, a GPR
+    estimate with ``variance_ratio``, when given (``warm_start_p0``)."""
     duration = float(c[2]) if c.size > 2 else 1.0
     payload = float(c[3]) if c.size > 3 else 0.0
     (plan,) = plans_for(robot, [reach_dmp(robot, np.array([c[0], c[1], 0.0]), duration)])
@@ -40,7 +46,12 @@ def _learn_query(
         tp0 = plan.retime(tp0)
     with make_engine(robot, payload_kg=payload) as engine:
         (result,) = learn(
-            engine, [plan], None if tp0 is None else [tp0], config, check_first=tp0 is not None
+            engine,
+            [plan],
+            None if tp0 is None else [tp0],
+            config,
+            check_first=tp0 is not None,
+            initial_p0=[warm_start_p0(variance_ratio, config, plan)],
         )
     space = GOAL_OFFSET_2D if c.size == 2 else GOAL_DURATION_PAYLOAD
     cmp = Cmp(dmp=plan.dmp, tp=result.tp, c=c, metadata={QUERY_SPACE_KEY: space.to_dict()})
@@ -103,8 +114,8 @@ def run_duration_payload(
     for raw in queries:
         c = np.asarray(raw, dtype=float)
         zero, _ = _learn_query(robot, c, config)
-        estimate = model.predict(c).cmp.tp
-        warm, _ = _learn_query(robot, c, config, tp0=estimate)
+        estimate = model.predict(c)
+        warm, _ = _learn_query(robot, c, config, estimate.cmp.tp, estimate.variance_ratio)
         results.append(
             VariantResult(
                 c,

@@ -44,6 +44,7 @@ from server.learning.sim.engine import PerStepEngine
 from server.learning.sim.factory import make_engine
 from server.learning.sim.plan import ExecutionPlan
 from server.learning.validation import FloatArray
+from server.learning.warm_start import warm_start_p0
 from server.learning.workspace import start_posture
 
 log = logging.getLogger(__name__)
@@ -153,27 +154,30 @@ def _learn_job(
     # TP could run away (a 40 s reach killed during its check diverged on takeover); when
     # the kill came during the check, this redoes exactly that check.
     check_first = tp0 is not None
+    ratio = 1.0  # GPR's variance ratio of a generalized start; 1: P_0 as for a cold one
     if tp0 is None:
         if init == "current" and cmp.tp is not None:
             tp0 = cmp.tp
         elif init == "generalized":
             space = space_for(space_name, cmp.c.size)
             examples = learned_examples(db, robot=robot_name, space=space, exclude_id=cmp_id)
-            tp_gen = GprModel.fit(examples, space).predict(cmp.c).cmp.tp
-            assert tp_gen is not None  # learned examples always have a TP
-            tp0, check_first = tp_gen, True
+            estimate = GprModel.fit(examples, space).predict(cmp.c)
+            assert estimate.cmp.tp is not None  # learned examples always have a TP
+            tp0, check_first, ratio = estimate.cmp.tp, True, estimate.variance_ratio
         else:
             tp0 = plan.zero_tp(robot.dof)
     tp0 = plan.retime(tp0)
     # the payload the CMP is for (its query's, in a space with one): the TP learns to hold it
     payload = payload_kg(space_for(space_name, cmp.c.size), cmp.c, cmp.metadata)
+    config = options.learning_config(plan.n_steps, learning, progress.iteration)
     with _engine(robot, learning, payload) as engine:
         (result,) = learn(
             engine,
             [plan],
             [tp0],
-            options.learning_config(plan.n_steps, learning, progress.iteration),
+            config,
             check_first=check_first,
+            initial_p0=[warm_start_p0(ratio, config, plan)],
             iter_callback=_recorder(progress, 0, plan),
         )
     if not result.converged:
