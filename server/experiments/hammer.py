@@ -213,9 +213,20 @@ class Ablation:
             "ratio_10ms": cmp.smoothed_peak_n / stiff.smoothed_peak_n,
             "strike_speed_cmp_m_s": strike_speed_m_s(cmp.record),
             "strike_speed_stiff_m_s": strike_speed_m_s(stiff.record),
+            "mean_force_10ms_after_contact_cmp_n": cmp.mean_after_contact_n,
+            "mean_force_10ms_after_contact_stiff_n": stiff.mean_after_contact_n,
+            "ratio_mean_10ms_after_contact": _ratio(
+                cmp.mean_after_contact_n, stiff.mean_after_contact_n
+            ),
+            "impulse_ratio": _ratio(cmp.impulse_ns, stiff.impulse_ns),
             "kp_stiff_n_per_m": stiff.gains.kp_n_per_m,
             "stiff_matched": matched(cmp, stiff),
         }
+
+
+def _ratio(a: float, b: float) -> float:
+    """a / b; NaN when the stiff run never touched the table (nothing to compare)."""
+    return a / b if b > 0.0 else float("nan")
 
 
 def _window_config(config: LearningConfig, n_pre: int, n_steps: int) -> LearningConfig:

@@ -204,6 +204,17 @@ def smoothed_peak_n(force_n: FloatArray, steps: int = SMOOTHED_PEAK_STEPS) -> fl
     return float(np.convolve(force_n, np.ones(steps) / steps, mode="valid").max())
 
 
+def mean_after_contact_n(force_n: FloatArray, steps: int = SMOOTHED_PEAK_STEPS) -> float:
+    """Mean of ``force_n`` over the ``steps`` steps from its first contact on [N] (0: none).
+
+    The issue's measure of the strike: the momentum handed over plus what the controller
+    pushes in the first 10 ms, fixed to the impact, not to wherever the force peaks."""
+    touched = np.flatnonzero(force_n > 0.0)
+    if touched.size == 0:
+        return 0.0
+    return float(force_n[int(touched[0]) : int(touched[0]) + steps].sum() / steps)
+
+
 @dataclass(frozen=True)
 class Outcome:
     """One fixed-TP execution in a scene: its gains, tracking error and contact force."""
@@ -218,6 +229,11 @@ class Outcome:
     def smoothed_peak_n(self) -> float:
         """Peak of the 10 ms mean of the contact force [N]."""
         return smoothed_peak_n(self.record.contact_force_n)
+
+    @property
+    def mean_after_contact_n(self) -> float:
+        """Mean contact force over the 10 ms from the first contact [N]."""
+        return mean_after_contact_n(self.record.contact_force_n)
 
     @classmethod
     def of(cls, gains: ImpedanceGains, record: ScoredRecord) -> Outcome:

@@ -148,7 +148,7 @@ def fixed_deviations(report: AllReport) -> list[str]:
     """The modelling choices that differ from the paper, with their values from the code."""
     # Imported here, not for a cycle: these load MuJoCo, which the rest of the report never needs.
     from server.learning.demos import REACH_DURATION_S
-    from server.learning.learner import WARM_START_BELOW, LearningConfig
+    from server.learning.learner import LearningConfig
     from server.learning.params import LEARNING_RATE
     from server.learning.robots.body_region import LOWER_ARM_N_PER_M
 
@@ -180,8 +180,10 @@ def fixed_deviations(report: AllReport) -> list[str]:
         f"Learning ends on an execution with the TP fixed that meets e_c (tried from "
         f"{config.check_below} e_c); the paper stops at the first e_p < e_c. I counts learning "
         "executions only.",
-        f"A GPR estimate within {WARM_START_BELOW:g} e_c is learned on from the covariance of a "
-        "TP learned once, not from P_0.",
+        "A GPR estimate that misses e_c is learned on from P_0 x r, r = (sigma^2 + "
+        "sigma_n^2) / (s^2 + sigma_n^2) the share of the prior variance GPR leaves at the "
+        "query (1 far from the examples), clamped per basis at the covariance eq. 11 settles "
+        "at when the movement is learned for ever; the paper starts every TP from P_0.",
         "K_n's sign is explicit, K_q is added (iiwa14 only), J^+ is damped (1e-6 m^2), K_i = 0.",
     ]
     if order is not None:
