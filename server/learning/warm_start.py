@@ -10,8 +10,8 @@ The rule (one, for every robot and protocol; docs/decisions/warm-start.md):
   share of the prior variance of the TP weights the GPR posterior leaves at the query. A
   Gaussian prior on w with covariance p_0 and the posterior r p_0 is what an RLS that had
   started from p_0 and learned the examples would hold: r p_0 is P in eq. 11's units.
-  r = 1 far from the examples (a cold start's P_0); r -> sigma_n^2 / (s^2 + sigma_n^2) at
-  a stored query.
+  r = 1 far from the examples (a cold start's P_0); r -> 1-2 x sigma_n^2 / (s^2 + sigma_n^2)
+  at a stored query.
 * P_inf,i (``stationary_p``) is the floor: the covariance eq. 11 settles at when this
   movement is executed and learned for ever (the fixed point of one execution's map). With
   a forgetting factor lambda < 1, no TP learned on this movement, however long, is more

@@ -76,8 +76,9 @@ class Generalization:
     ``variance_ratio`` = (sigma^2 + sigma_n^2) / (s^2 + sigma_n^2), sigma = ``std_scalar``:
     the predictive variance of the outputs (the TP weights among them) at the query over
     their prior variance, noise included in both. It is the share of the prior's uncertainty
-    left after the examples: 1 far from them, sigma_n^2 / (s^2 + sigma_n^2) at one of their
-    queries. The output normalisation cancels in the ratio, so it holds for every weight.
+    left after the examples: 1 far from them, 1-2 x sigma_n^2 / (s^2 + sigma_n^2) at one of
+    their queries (the latent variance there is below sigma_n^2). The output normalisation
+    cancels in the ratio, so it holds for every weight.
     """
 
     cmp: Cmp
