@@ -60,14 +60,20 @@ def test_expand_protocol(expand_report) -> None:
     assert all(s.result.converged for s in report.warm)
     assert data["warm"]["provenance"][0] == "zero"
     # The interior query between two learned ones passes e_c from the generalized CMP at
-    # once (measured 0.82 mm; it needed 1 iteration from 1.57 mm when estimates beyond 3 e_c
-    # were learned from P_0, WARM_START_BELOW).
+    # once (measured 0.82 mm).
     assert data["interior"]["iterations"] == 0
     assert data["interior"]["mean_error_m"] < 1e-3  # e_c: 1 mm
-    # No assertion on the ratio: measured 21 cold vs 24 warm learning iterations (0.88).
-    # Estimates of 3.5-4.9 mm learned as TPs learned once take 2-4 iterations, no fewer than
-    # learning from zero here; learned from P_0 (ratio 1.17 then) 38 % of such starts stall
-    # above e_c in bench/expand200 (13 of 34), none as they are learned now.
+    # Warm starts learn from P_0 x the GPR variance ratio (warm_start.py): 1 with one example
+    # or none (nothing known between opposite reaches), down to 0.04-0.07 for the diagonals
+    # and 0.028 for the interior query, with 8 around it (measured).
+    ratios = data["warm"]["variance_ratio"]
+    assert ratios[:3] == [1.0, 1.0, 1.0]
+    assert max(ratios[4:]) < 0.1 and data["interior"]["variance_ratio"] < min(ratios[4:])
+    # Measured 21 cold vs 20 warm learning iterations (1.05; 0.88 with the former fixed
+    # WARM_START_BELOW). The goal of 2 is out of reach of any P_0 here: an oracle choosing
+    # the best of six per query reaches 1.31 (bench/warm_oracle.py, docs/decisions/
+    # warm-start.md), because the first three warm starts are worse than a zero TP.
+    assert data["ratio"] >= 1.0
     # Once 4 examples surround them, the diagonals V-VIII start (TP fixed) far closer than a
     # zero TP does (measured 3.5-6.5 mm, mean 4.8, against 12-33 mm, mean 20).
     with make_engine(load_robot(report.robot)) as engine:
@@ -77,8 +83,9 @@ def test_expand_protocol(expand_report) -> None:
 
 
 def test_expand_protocol_on_iiwa14_learns_at_least_twice_as_fast() -> None:
-    # The paper's "almost twice as fast" holds on the Menagerie arm: measured 16 cold vs 4
-    # warm learning iterations (ratio 4.0); the interior query starts at 0.68 mm.
+    # The paper's "almost twice as fast" holds on the Menagerie arm: measured 16 cold vs 6
+    # warm learning iterations (ratio 2.67; the oracle P_0 of bench/warm_oracle gets the
+    # same); the interior query starts at 0.70 mm.
     data = run_expand(iiwa_or_skip()).to_dict()
     assert data["ratio"] >= 2.0
     assert data["interior"]["iterations"] == 0
