@@ -108,10 +108,10 @@ def test_learn_starts_from_the_given_p0(coman, reach_plan) -> None:
     for a, b in zip(default.trace, ratio_one.trace, strict=True):
         assert a.e_p == b.e_p
     assert np.array_equal(default.tp.w, ratio_one.tp.w)
-    # From P_inf each step's gain psi P is ~1/30 of P_0's: the first execution moves the
-    # weights far less (measured ratio of the weight changes below).
+    # From P_inf (0.003-0.007) the first execution moves the weights far less than from
+    # P_0 = 1: measured 1.0 N m against 3.9 N m at most.
     step_default = np.abs(default.trace[1].tp.w - reach_plan.zero_tp(M).w).max()
     step_certain = np.abs(certain.trace[1].tp.w - reach_plan.zero_tp(M).w).max()
-    assert step_certain < 0.5 * step_default
+    assert step_certain < 0.5 * step_default  # measured 0.26
     with pytest.raises(InvalidInputError, match="initial_p0"), make_engine(coman) as engine:
         learn(engine, [reach_plan], config=config, initial_p0=[1.0, 1.0])
