@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from server.experiments.hammer import PRE_CONTACT_MEAN_ERROR_M, run_hammer, strike_speed_m_s
+from server.experiments.scored import mean_after_contact_n, smoothed_peak_n
 from server.learning.robots import load_robot
 
 KEYS = {
@@ -23,6 +24,13 @@ KEYS = {
         "ratio",
         "impulse_cmp_ns",
         "impulse_stiff_ns",
+        # issue 25: the strike as the first 10 ms after contact, the impulse, the speed
+        "mean_force_10ms_after_contact_cmp_n",
+        "mean_force_10ms_after_contact_stiff_n",
+        "ratio_mean_10ms_after_contact",
+        "impulse_ratio",
+        "strike_speed_cmp_m_s",
+        "strike_speed_stiff_m_s",
     },
     "obstacle": {"peak_force_cmp_n", "peak_force_stiff_n", "ratio"},
 }
@@ -130,6 +138,12 @@ def test_stopped_at_first_contact_it_strikes_as_demonstrated(report) -> None:
     raw = free.cmp.peak_force_n / free.stiff.peak_force_n
     assert abs(raw - v_cmp / v_stiff) < 0.1 * v_cmp / v_stiff  # measured 1.19 vs 1.21
     assert 0.4 < free.cmp.smoothed_peak_n / free.stiff.smoothed_peak_n < 0.7  # measured 0.53
+    # The 10 ms from first contact: 72 vs 136 N (0.53, the peak's window here), the impulse
+    # 3.0 vs 8.7 N s (0.34).
+    data = report.to_dict()["hammer"]["learned_free_space"]
+    assert 0.4 < data["ratio_mean_10ms_after_contact"] < 0.7  # measured 0.528
+    assert data["mean_force_10ms_after_contact_cmp_n"] <= free.cmp.smoothed_peak_n
+    assert 0.2 < data["impulse_ratio"] < 0.5  # measured 0.34
 
 
 def test_at_the_demonstrated_speed_the_gains_do_not_set_the_first_step(report) -> None:
@@ -142,3 +156,13 @@ def test_at_the_demonstrated_speed_the_gains_do_not_set_the_first_step(report) -
     assert 0.93 < same["ratio"] <= 1.0
     assert 0.5 < same["ratio_10ms"] < 0.85
     assert same["impulse_low_ns"] < 0.6 * same["impulse_stiff_ns"]
+
+
+def test_mean_after_contact_is_taken_from_the_first_contact() -> None:
+    force_n = np.zeros(40)
+    force_n[5:8] = [10.0, 40.0, 10.0]  # a first touch, then a larger push 20 steps later
+    force_n[27:37] = 100.0
+    assert mean_after_contact_n(force_n) == 6.0  # (10 + 40 + 10) N / 10 steps
+    assert smoothed_peak_n(force_n) == 100.0  # the peak window is the later push
+    assert mean_after_contact_n(np.zeros(40)) == 0.0  # no contact
+    assert mean_after_contact_n(force_n[:7]) == 5.0  # cut short: the missing steps count 0
