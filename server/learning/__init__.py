@@ -18,6 +18,8 @@ eps, alpha_t,   learning signal J^T(alpha_t e + beta_t e_dot) and its       (13)
 beta_t          gains
 e_p, e_c        summed tracking error of an iteration and its threshold     (14)
 c               query of a CMP in the database                              (15), (16)
+P_0, r          initial RLS covariance; GPR variance ratio that scales a    (11), (16)
+                warm start's P_0 (ours, warm_start.py)
 ==============  ==========================================================  =========
 
 The file of each equation (under server/learning/):
@@ -32,7 +34,7 @@ equation    file
 (10), (11)  rls.py (``RecursiveRegression``, ``IterationSchedule``)
 (13)        learning_signal.py (``learning_signal``, ``LearningGains``)
 (14)        error_metric.py (``e_p_m``, ``e_c_m``); learner.py stops on it
-(15), (16)  gpr/model.py (``GprModel``)
+(15), (16)  gpr/model.py (``GprModel``); a warm start's P_0 from it in warm_start.py
 ==========  =================================================================================
 
 Every control step runs (7) and (10)-(13): sim/engine.py (``PerStepEngine``).
