@@ -223,12 +223,16 @@ class AuditRecord(Base):
     detail: Mapped[dict[str, Any]] = mapped_column(default=dict)
 
 
+# The hardware jobs' table lives in its own module; importing it here registers it.
+from db.hardware_models import HardwareSessionRecord  # noqa: E402
+
 __all__ = [
     "NULLABLE_JSON",
     "ApiKeyRecord",
     "AuditRecord",
     "CmpRecord",
     "CmpStatus",
+    "HardwareSessionRecord",
     "JobIterationRecord",
     "JobRecord",
     "JobStatus",

@@ -30,10 +30,14 @@ class Provenance(StrEnum):
     GENERALIZED = "generalized"
     LEARNED_FROM_GENERALIZED = "learned_from_generalized"
     IMPORTED = "imported"
+    #: Learned by a hardware job: on the robot's own executions (issue 24).
+    LEARNED_ON_HARDWARE = "learned_on_hardware"
 
 
 class JobStatus(StrEnum):
     QUEUED = "queued"
+    #: A hardware job no robot client holds yet (POST /jobs/{id}/claim takes it).
+    WAITING = "waiting"
     RUNNING = "running"
     SUCCEEDED = "succeeded"
     #: An expand job that stored a CMP for some queries and failed others (query_results).
@@ -70,16 +74,18 @@ class Role(StrEnum):
 
 
 CmpStatusName = Literal["untrained", "learned"]
-ProvenanceName = Literal["zero", "generalized", "learned_from_generalized", "imported"]
+ProvenanceName = Literal[
+    "zero", "generalized", "learned_from_generalized", "imported", "learned_on_hardware"
+]
 JobStatusName = Literal[
-    "queued", "running", "succeeded", "partial", "failed", "cancelled", "interrupted"
+    "queued", "waiting", "running", "succeeded", "partial", "failed", "cancelled", "interrupted"
 ]
 ExpandOutcomeName = Literal["stored_generalized", "learned", "failed"]
 RobotSourceName = Literal["built-in", "mjcf", "menagerie"]
 RoleName = Literal["reader", "writer", "admin"]
 
 #: A job that may still add iterations; every other status is finished.
-ACTIVE_JOB_STATUSES = frozenset({JobStatus.QUEUED, JobStatus.RUNNING})
+ACTIVE_JOB_STATUSES = frozenset({JobStatus.QUEUED, JobStatus.WAITING, JobStatus.RUNNING})
 #: Finished: the job cannot change without a new request (an interrupted one may be
 #: resumed); its SSE stream ends.
 FINISHED_JOB_STATUSES = frozenset(JobStatus) - ACTIVE_JOB_STATUSES
