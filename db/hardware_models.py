@@ -21,9 +21,7 @@ class HardwareSessionRecord(Base):
 
     __tablename__ = "hardware_sessions"
 
-    job_id: Mapped[int] = mapped_column(
-        ForeignKey("jobs.id", ondelete="CASCADE"), primary_key=True
-    )
+    job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), primary_key=True)
     #: "on_robot" (eq. 10-13 in the robot's runtime) or "between_executions".
     mode: Mapped[str] = mapped_column(String(32))
     #: sha256 of the claim token the client got; None while no client holds the job.

@@ -40,6 +40,8 @@ class Settings(BaseSettings):
     job_runner: Literal["embedded", "procrastinate", "none"] = "embedded"
     #: Worker processes of the embedded runner.
     job_workers: int = 2
+    #: A hardware job whose robot client sent nothing for this long is interrupted [s].
+    hardware_timeout_s: float = Field(default=60.0, gt=0, le=86_400)
     #: CPU niceness added to the embedded worker processes (0-19; 0: the API's priority).
     #: Learning is throughput work beside a latency-bound API on the same cores: with 10, a
     #: busy API takes the CPU first and jobs use what is left.

@@ -214,7 +214,7 @@ def request_cancel(session: Session, *, job_id: int) -> JobRecord:
     if status in TERMINAL_JOB_STATUSES:
         raise JobStateError(job_id, record.status, "it can no longer be cancelled")
     record.cancel_requested = True
-    if status in (JobStatus.QUEUED, JobStatus.INTERRUPTED):
+    if status in (JobStatus.QUEUED, JobStatus.WAITING, JobStatus.INTERRUPTED):
         finish_job(session, job_id=job_id, status=JobStatus.CANCELLED, reason="cancelled")
     session.flush()
     return record
@@ -314,7 +314,7 @@ def unfinished_jobs_of_cmp(session: Session, *, cmp_id: int) -> list[int]:
     or interrupted (resumable). Unfinished jobs are few, so params are read here rather than
     queried as JSON (which SQLite and PostgreSQL spell differently)."""
     statement = select(JobRecord.id, JobRecord.params).where(
-        JobRecord.type.in_(("learn", "evaluate")),
+        JobRecord.type.in_(("learn", "evaluate", "hardware")),
         JobRecord.status.notin_([status.value for status in TERMINAL_JOB_STATUSES]),
     )
     return [int(i) for i, params in session.execute(statement) if params.get("cmp_id") == cmp_id]

@@ -25,7 +25,17 @@ from server.api.errors import install_problem_handlers
 from server.api.head import HeadAsGetMiddleware
 from server.api.metrics import Metrics
 from server.api.request_log import RequestIdMiddleware
-from server.api.routes import access, cmps, generalize, health, jobs, robots, root, transfer
+from server.api.routes import (
+    access,
+    cmps,
+    generalize,
+    hardware,
+    health,
+    jobs,
+    robots,
+    root,
+    transfer,
+)
 from server.api.viewer_process import start_viewer_process
 from server.jobs.runners import JobRunner, make_runner
 from server.learning.generalize import GprCache
@@ -139,7 +149,7 @@ def create_app(
     app.include_router(health.router, prefix="/api/v1")  # liveness/readiness: no key
     # Every other route needs at least a reader key; writes name their role themselves.
     # transfer first: POST /cmps/import must not be shadowed by /cmps/{cmp_id} routes.
-    for module in (robots, transfer, cmps, generalize, jobs, access):
+    for module in (robots, transfer, cmps, generalize, jobs, hardware, access):
         app.include_router(
             module.router, prefix="/api/v1", dependencies=READ_ACCESS, responses=AUTH_RESPONSES
         )

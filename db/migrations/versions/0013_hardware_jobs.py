@@ -71,7 +71,9 @@ def downgrade() -> None:
     op.execute("UPDATE jobs SET status = 'interrupted' WHERE status = 'waiting'")
     with op.batch_alter_table("cmps", table_kwargs=_SQLITE_TABLE) as batch:
         batch.drop_constraint(op.f("ck_cmps_provenance"), type_="check")
-        batch.create_check_constraint(op.f("ck_cmps_provenance"), _one_of("provenance", _PROVENANCES))
+        batch.create_check_constraint(
+            op.f("ck_cmps_provenance"), _one_of("provenance", _PROVENANCES)
+        )
     with op.batch_alter_table("jobs", table_kwargs=_SQLITE_TABLE) as batch:
         batch.drop_constraint(op.f("ck_jobs_status"), type_="check")
         batch.create_check_constraint(op.f("ck_jobs_status"), _one_of("status", _STATUSES))

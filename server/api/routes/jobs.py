@@ -17,6 +17,7 @@ from sqlalchemy.orm import Session
 from db.models import JobIterationRecord, JobRecord, JobStatus
 from db.repository import job_recovery
 from db.repository import jobs as repo
+from db.repository.hardware import HARDWARE
 from server.api.auth import WRITE_ACCESS, bearer, get_principal
 from server.api.deps import (
     CatalogDep,
@@ -29,6 +30,7 @@ from server.api.events import EVENTS_RESPONSE, job_events
 from server.api.schemas.common import RowId, RowOffset, problem_responses
 from server.api.schemas.jobs import (
     ExpandJobCreate,
+    HardwareJobCreate,
     JobAccepted,
     JobCreate,
     JobIterationMetrics,
@@ -42,6 +44,7 @@ from server.api.schemas.jobs import (
 )
 from server.jobs.errors import JobRunnerUnavailableError
 from server.jobs.runners import JobRunner
+from server.services import hardware
 from server.services import jobs as service
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
@@ -92,6 +95,12 @@ def create_job(
     GET /jobs/{id}/events."""
     params = body.model_dump(exclude_none=True, by_alias=True)
     load_robot = catalog.registry.load_robot
+    if isinstance(body, HardwareJobCreate):  # no runner: it waits for a robot client
+        record = hardware.create_hardware_job(
+            session, load_robot, cmp_id=body.cmp_id, init=body.init, mode=body.mode, params=params
+        )
+        session.commit()
+        return _accepted(response, record.id, "waiting")
     if isinstance(body, ExpandJobCreate):
         record = service.create_expand_job(
             session, load_robot, robot=body.robot, queries=body.queries, params=params
@@ -231,7 +240,15 @@ def resume_job(
     job_id: RowId, request: Request, session: SessionDep, response: Response
 ) -> JobAccepted:
     """Continue an interrupted job from its last persisted TP."""
-    reason = repo.get_job(session, job_id=job_id).failure_reason  # kept if the runner fails
+    job = repo.get_job(session, job_id=job_id)
+    if job.type == HARDWARE:  # back to waiting, for a robot client to claim again
+        try:
+            hardware.resume(session, job_id=job_id)
+        except repo.JobStateError as exc:
+            raise HTTPException(409, str(exc)) from None
+        session.commit()
+        return _accepted(response, job_id, "waiting")
+    reason = job.failure_reason  # kept if the runner fails
     try:
         record = repo.requeue(session, job_id=job_id)
     except repo.JobStateError as exc:

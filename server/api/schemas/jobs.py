@@ -162,8 +162,32 @@ class ExpandJobCreate(LearningOptions, _ExpandJobTarget):
     )
 
 
+class _HardwareJobTarget(BaseModel):
+    type: Literal["hardware"]
+    cmp_id: Int = Field(ge=1, le=MAX_ROW_ID)
+    init: Literal["zero", "current"] = "zero"
+    mode: Literal["on_robot", "between_executions"] = Field(
+        default="on_robot",
+        description="on_robot (default, the paper's): the robot's runtime applies eq. 10-13 "
+        "at every step. between_executions (a deviation, for controllers that only play a "
+        "torque table): the robot plays the TP and the service applies eq. 10-11 over each "
+        "posted log (which then needs q and q_dot).",
+    )
+
+
+class HardwareJobCreate(LearningOptions, _HardwareJobTarget):
+    """Learn the CMP's TP on a robot: the job waits until a robot client claims it
+    (POST /jobs/{id}/claim), then takes one posted log per execution."""
+
+    model_config = ConfigDict(
+        **STRICT_INPUT,
+        json_schema_extra={"examples": [{"type": "hardware", "cmp_id": 1, "init": "current"}]},
+    )
+
+
 JobCreate = Annotated[
-    LearnJobCreate | ExpandJobCreate | EvaluateJobCreate, Field(discriminator="type")
+    LearnJobCreate | ExpandJobCreate | EvaluateJobCreate | HardwareJobCreate,
+    Field(discriminator="type"),
 ]
 
 
