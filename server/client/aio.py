@@ -21,6 +21,12 @@ from server.api.schemas.cmps import (
     TrajectoryPublic,
 )
 from server.api.schemas.generalize import GeneralizationPublic, GeneralizeRequest
+from server.api.schemas.hardware import (
+    HardwareClaimed,
+    HardwareExecution,
+    HardwareLog,
+    HardwareLogResult,
+)
 from server.api.schemas.health import HealthPublic, ReadyPublic
 from server.api.schemas.jobs import (
     JobAccepted,
@@ -225,6 +231,20 @@ class AsyncCmpdbClient:
     async def cancel_job(self, job_id: int) -> JobAccepted:
         """Queued jobs stop at once, running ones within one iteration; ``Conflict`` if over."""
         return await self._send(calls.cancel_job(job_id))
+
+    async def claim_job(self, job_id: int, client: str = "robot") -> HardwareClaimed:
+        """A robot client takes a waiting hardware job; keep the reply's ``claim``."""
+        return await self._send(calls.claim_job(job_id, {"client": client}))
+
+    async def next_execution(self, job_id: int, claim: str) -> HardwareExecution:
+        """What the robot runs next in the hardware job it holds (``done``: nothing)."""
+        return await self._send(calls.next_execution(job_id, {"claim": claim}))
+
+    async def post_execution(
+        self, job_id: int, body: HardwareLog | Mapping[str, Any]
+    ) -> HardwareLogResult:
+        """One execution's log; a retry of the same ``sequence`` stores nothing twice."""
+        return await self._send(calls.post_execution(job_id, body))
 
     async def resume_job(self, job_id: int) -> JobAccepted:
         """Continue an interrupted job from its last persisted TP."""

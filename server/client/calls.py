@@ -17,6 +17,14 @@ from pydantic import BaseModel
 from server.api.schemas.access import AuditEventsPublic, KeyCreate, KeyCreated, KeysPublic
 from server.api.schemas.cmps import CmpCreate, CmpPublic, CmpsPublic, CmpUpdate, TrajectoryPublic
 from server.api.schemas.generalize import GeneralizationPublic, GeneralizeRequest
+from server.api.schemas.hardware import (
+    HardwareClaim,
+    HardwareClaimed,
+    HardwareClaimHeld,
+    HardwareExecution,
+    HardwareLog,
+    HardwareLogResult,
+)
 from server.api.schemas.health import HealthPublic, ReadyPublic
 from server.api.schemas.jobs import (
     EvaluateJobCreate,
@@ -55,6 +63,9 @@ OPERATIONS: dict[str, tuple[str, str]] = {
     "cancel_job": ("POST", f"{API}/jobs/{{job_id}}/cancel"),
     "resume_job": ("POST", f"{API}/jobs/{{job_id}}/resume"),
     "iter_events": ("GET", f"{API}/jobs/{{job_id}}/events"),
+    "claim_job": ("POST", f"{API}/jobs/{{job_id}}/claim"),
+    "next_execution": ("POST", f"{API}/jobs/{{job_id}}/executions/next"),
+    "post_execution": ("POST", f"{API}/jobs/{{job_id}}/executions"),
     "list_keys": ("GET", f"{API}/keys"),
     "create_key": ("POST", f"{API}/keys"),
     "revoke_key": ("DELETE", f"{API}/keys/{{key_id}}"),
@@ -207,6 +218,22 @@ def resume_job(job_id: int) -> Call[JobAccepted]:
 def iter_events(job_id: int) -> Call[None]:
     """The stream's request; the clients read its body as events (``events.EventFollower``)."""
     return Call("iter_events", _no_content, {"job_id": job_id})
+
+
+def claim_job(job_id: int, body: HardwareClaim | Mapping[str, Any]) -> Call[HardwareClaimed]:
+    return Call("claim_job", HardwareClaimed.model_validate_json, {"job_id": job_id}, body=body)
+
+
+def next_execution(
+    job_id: int, body: HardwareClaimHeld | Mapping[str, Any]
+) -> Call[HardwareExecution]:
+    parse = HardwareExecution.model_validate_json
+    return Call("next_execution", parse, {"job_id": job_id}, body=body)
+
+
+def post_execution(job_id: int, body: HardwareLog | Mapping[str, Any]) -> Call[HardwareLogResult]:
+    parse = HardwareLogResult.model_validate_json
+    return Call("post_execution", parse, {"job_id": job_id}, body=body)
 
 
 def list_keys() -> Call[KeysPublic]:

@@ -20,6 +20,12 @@ from server.api.schemas.cmps import (
     TrajectoryPublic,
 )
 from server.api.schemas.generalize import GeneralizationPublic, GeneralizeRequest
+from server.api.schemas.hardware import (
+    HardwareClaimed,
+    HardwareExecution,
+    HardwareLog,
+    HardwareLogResult,
+)
 from server.api.schemas.health import HealthPublic, ReadyPublic
 from server.api.schemas.jobs import (
     JobAccepted,
@@ -224,6 +230,20 @@ class CmpdbClient:
     def cancel_job(self, job_id: int) -> JobAccepted:
         """Queued jobs stop at once, running ones within one iteration; ``Conflict`` if over."""
         return self._send(calls.cancel_job(job_id))
+
+    def claim_job(self, job_id: int, client: str = "robot") -> HardwareClaimed:
+        """A robot client takes a waiting hardware job; keep the reply's ``claim``."""
+        return self._send(calls.claim_job(job_id, {"client": client}))
+
+    def next_execution(self, job_id: int, claim: str) -> HardwareExecution:
+        """What the robot runs next in the hardware job it holds (``done``: nothing)."""
+        return self._send(calls.next_execution(job_id, {"claim": claim}))
+
+    def post_execution(
+        self, job_id: int, body: HardwareLog | Mapping[str, Any]
+    ) -> HardwareLogResult:
+        """One execution's log; a retry of the same ``sequence`` stores nothing twice."""
+        return self._send(calls.post_execution(job_id, body))
 
     def resume_job(self, job_id: int) -> JobAccepted:
         """Continue an interrupted job from its last persisted TP."""

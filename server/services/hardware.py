@@ -184,7 +184,9 @@ def record_execution(
         w_next = report.w_end_nm
     elif learned:
         P = robot_side.covariance or [setting.learning.p0] * setting.plan.n_basis
-        w_next, P_next = between_executions_weights(report, setting, w_ran, np.asarray(P))
+        w_next, P_next = between_executions_weights(
+            report, setting.robot, setting.plan, setting.learning, w_ran, np.asarray(P)
+        )
         robot_side.covariance = P_next.tolist()
     history = [*_e_p_series(session, job_id), report.e_p]
     verdict = judge(history, [learned] * len(history), setting.e_c_m, setting.config)

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -17,12 +17,11 @@ from db.repository.jobs import add_iteration
 from server.learning.errors import InvalidInputError
 from server.learning.hardware import learning_signal, replay_update
 from server.learning.kinematics import site_jacobian
+from server.learning.params import LearningParams
+from server.learning.robots import Robot
 from server.learning.sim.plan import ExecutionPlan
 from server.learning.tp import ALPHA_S
 from server.learning.validation import FloatArray, finite, finite_array
-
-if TYPE_CHECKING:
-    from server.services.hardware import _JobSetting
 
 #: Samples of an execution kept in its iteration row (the simulated jobs keep as many).
 KEPT_SAMPLES = 200
@@ -139,7 +138,12 @@ class ExecutionReport:
 
 
 def between_executions_weights(
-    report: ExecutionReport, setting: _JobSetting, w_ran: FloatArray, P: FloatArray
+    report: ExecutionReport,
+    robot: Robot,
+    plan: ExecutionPlan,
+    learning: LearningParams,
+    w_ran: FloatArray,
+    P: FloatArray,
 ) -> tuple[FloatArray, FloatArray]:
     """Eq. 10-11 over the posted execution (the between-executions mode, a deviation): eq.
     13's signal from the posted p and the service's J(q) of the robot's model; e_dot from
@@ -147,7 +151,6 @@ def between_executions_weights(
     if report.q_rad is None or report.q_dot_rad_s is None:
         field = "q" if report.q_rad is None else "q_dot"
         raise InvalidInputError(field, "required between executions: eq. 13 needs J(q) and q_dot")
-    robot, plan = setting.robot, setting.plan
     model = robot.make_spec().compile()
     data = mujoco.MjData(model)
     site = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, robot.ee_site))
@@ -159,9 +162,7 @@ def between_executions_weights(
         mujoco.mj_comPos(model, data)
         J[k] = site_jacobian(model, data, site)[:, :M]
     p_dot = np.einsum("nij,nj->ni", J, report.q_dot_rad_s)
-    eps = learning_signal(
-        setting.learning.gains, report.p_d_m - report.p_m, plan.p_dot_d_m_s - p_dot, J
-    )
+    eps = learning_signal(learning.gains, report.p_d_m - report.p_m, plan.p_dot_d_m_s - p_dot, J)
     return replay_update(
         w_ran,
         P,
@@ -169,5 +170,5 @@ def between_executions_weights(
         eps_nm=eps,
         tau_s=plan.tau_s,
         alpha_s=plan.alpha_s,
-        lam=setting.learning.lam,
+        lam=learning.lam,
     )
