@@ -57,6 +57,7 @@ ALLOWED = {
     "cli": {
         *("api", "schemas", "client", "services", "jobs", "db", "vocabulary", "learning"),
         *("experiments", "reports", "viewer"),
+        "cmpdb",  # `cmpdb robot-client` runs the robot side: cmpdb.runtime on a stand-in
     },
     "base": set(),
 }

@@ -15,7 +15,7 @@ from server.extras import needs
 with needs("server", "the cmpdb command"):
     import typer
 
-from server.cli import learn
+from server.cli import learn, robot_client
 from server.cli.local import audit, db, keys, reproduce, serve, viewer, worker
 from server.cli.local import robots as local_robots
 from server.cli.remote import cmps, expand, generalize, jobs, robots
@@ -31,6 +31,7 @@ COMMANDS: dict[str, Command] = {
     "learn": learn.learn,  # here, or with --cmp as a job of a service
     "generalize": generalize.generalize,
     "expand": expand.expand,
+    "robot-client": robot_client.robot_client,
 }
 #: Each group: its help line and its commands.
 GROUPS: dict[str, tuple[str, dict[str, Command]]] = {
