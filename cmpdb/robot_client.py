@@ -89,9 +89,11 @@ def run_execution(arm: MismatchedArm, runtime: CmpRuntime, q0_rad: FloatArray) -
 
 
 def _runtime(spec: Any, arm: MismatchedArm) -> CmpRuntime:
-    """A runtime for ``spec``, a ``HardwareExecution`` (the client's reply)."""
+    """A runtime for ``spec``, a ``HardwareExecution`` (the client's reply): its weights and
+    eq. 11's covariance are the service's, so a client that replaced a lost one goes on
+    exactly where that one stood."""
     export = spec.cmp.model_dump(mode="json")
-    return CmpRuntime.from_export(
+    runtime = CmpRuntime.from_export(
         export,
         tau_max_nm=arm.tau_max_nm,
         gains=RuntimeGains.from_record(spec.gains),
@@ -101,6 +103,10 @@ def _runtime(spec: Any, arm: MismatchedArm) -> CmpRuntime:
         dt_s=spec.dt_s,
         learn=spec.learn,
     )
+    # CmpRuntime takes one P_0 for every basis; eq. 11's state after some executions is one
+    # P per basis, kept by the runtime as Q = 1/P. (Its constructor could take it.)
+    runtime._Q[:] = 1.0 / np.asarray(spec.covariance)
+    return runtime
 
 
 def _post(client: CmpdbClient, job_id: int, body: dict[str, Any]) -> Any:
@@ -128,7 +134,6 @@ def run_robot_client(
     first execution)."""
     claim = client.claim_job(job_id, client=name).claim
     arm: MismatchedArm | None = None
-    runtime: CmpRuntime | None = None
     last: Any = None  # the last HardwareLogResult
     while True:
         spec = client.next_execution(job_id, claim)
@@ -139,11 +144,7 @@ def run_robot_client(
             arm = MismatchedArm(
                 robot, robot.gains["low"], payload_kg=payload_kg, friction_scale=friction_scale
             )
-        # Eq. 11's covariance lives in the runtime: it carries over from one execution to
-        # the next, as in the simulated learner, while the service's weights are its own.
-        if runtime is None or not np.array_equal(runtime.w_nm, np.asarray(spec.w)):
-            runtime = _runtime(spec, arm)
-        runtime.learn = spec.learn
+        runtime = _runtime(spec, arm)  # the service holds w and P between executions
         log = run_execution(arm, runtime, np.asarray(spec.start_qpos))
         last = _post(client, job_id, log.body(claim, spec.sequence))
         if on_result is not None:

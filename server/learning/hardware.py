@@ -28,7 +28,7 @@ from server.learning.errors import InvalidInputError
 from server.learning.learner import BLOWUP_FACTOR, LearningConfig
 from server.learning.learning_signal import LearningGains
 from server.learning.phase import TorquePhase
-from server.learning.rls import RecursiveRegression
+from server.learning.rls import IterationSchedule, RecursiveRegression
 from server.learning.validation import FloatArray, finite_array
 
 
@@ -103,6 +103,13 @@ def replay_update(
     for k in np.flatnonzero(times < tau_s):
         regression.update(psi[k], eps[k])
     return regression.w, np.asarray(regression.P[0])
+
+
+def covariance_after(P: ArrayLike, schedule: IterationSchedule) -> FloatArray:
+    """Eq. 11's covariance Shape (N,) after one learning execution from ``P`` (N,): it does
+    not depend on the error (rls.py), so the service knows the robot's without being told."""
+    Q0 = 1.0 / finite_array("P", P, (schedule.psi.shape[1],))
+    return np.asarray(1.0 / (schedule.A[-1] * Q0 + schedule.C[-1]))
 
 
 def learning_signal(

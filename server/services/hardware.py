@@ -31,7 +31,7 @@ from db.repository.jobs import JobStateError, finish_job, get_job
 from server.jobs.gains import gains_record
 from server.jobs.learning_options import JobLearningOptions
 from server.learning.dmp import Dmp
-from server.learning.hardware import judge
+from server.learning.hardware import covariance_after, judge
 from server.learning.learner import LearningConfig
 from server.learning.params import LearningParams
 from server.learning.robots import Robot
@@ -139,6 +139,7 @@ def next_execution(
         "learn": robot_side.learn_next and setting.mode == "on_robot",
         "learning_execution": robot_side.learn_next,
         "w": robot_side.w,
+        "covariance": _covariance(robot_side, setting),
         "n_basis": plan.n_basis,
         "alpha_s": plan.alpha_s,
         "tau_s": plan.tau_s,
@@ -180,12 +181,15 @@ def record_execution(
     learned = robot_side.learn_next
     w_ran = np.asarray(robot_side.w, dtype=np.float64)
     w_next = w_ran
+    P = np.asarray(_covariance(robot_side, setting))
     if learned and setting.mode == "on_robot":
         w_next = report.w_end_nm
+        robot_side.covariance = covariance_after(
+            P, setting.plan.schedule(setting.learning.lam)
+        ).tolist()
     elif learned:
-        P = robot_side.covariance or [setting.learning.p0] * setting.plan.n_basis
         w_next, P_next = between_executions_weights(
-            report, setting.robot, setting.plan, setting.learning, w_ran, np.asarray(P)
+            report, setting.robot, setting.plan, setting.learning, w_ran, P
         )
         robot_side.covariance = P_next.tolist()
     history = [*_e_p_series(session, job_id), report.e_p]
@@ -213,6 +217,11 @@ def record_execution(
     robot_side.last_digest, robot_side.last_reply = digest, reply
     session.flush()
     return reply
+
+
+def _covariance(robot_side: HardwareSessionRecord, setting: _JobSetting) -> list[float]:
+    """Eq. 11's P per basis that the next execution starts from (P_0 before the first)."""
+    return robot_side.covariance or [setting.learning.p0] * setting.plan.n_basis
 
 
 def _e_p_series(session: Session, job_id: int) -> list[float]:
@@ -297,8 +306,7 @@ def interrupt_silent(database: Database, *, timeout_s: float) -> list[int]:
 
 
 def resume(session: Session, *, job_id: int) -> JobRecord:
-    """An interrupted hardware job back to waiting. On the robot, eq. 11's covariance died
-    with the client: its next execution checks the TP with fixed weights first, as a resumed
-    simulated job does; between executions the service kept it."""
-    mode = repo.get_session(session, job_id=job_id).mode
-    return repo.reopen(session, job_id=job_id, check_first=mode == "on_robot")
+    """An interrupted hardware job back to waiting. It goes on as it was: the service holds
+    the weights and eq. 11's covariance of the last stored execution, so a new client starts
+    where the lost one stood (an execution it did not post counts for nothing)."""
+    return repo.reopen(session, job_id=job_id, check_first=False)

@@ -45,7 +45,7 @@ def _log(spec: dict[str, Any], claim: str, error_m: float, **extra: Any) -> dict
     """A log of ``spec``'s L steps whose every step is ``error_m`` off p_d (along x)."""
     L = spec["n_steps"]
     p_d = np.tile([0.3, 0.0, 0.2], (L, 1))
-    p = p_d + [error_m, 0.0, 0.0]
+    p = p_d + np.array([error_m, 0.0, 0.0])
     return {
         "claim": claim,
         "sequence": spec["sequence"],
@@ -168,8 +168,10 @@ def test_a_silent_robot_leaves_the_job_interrupted_and_resumable(
     old = api.post(f"{JOBS}/{job_id}/executions/next", json={"claim": claim})
     assert old.status_code == 403  # the silent client's claim no longer holds it
     spec = _next(api, job_id, _claim(api, job_id))
-    # eq. 11's covariance died with the client: the TP is checked with fixed weights first
-    assert (spec["sequence"], spec["learn"]) == (1, False)
+    # the new client starts where the lost one stood: the weights and eq. 11's covariance
+    assert (spec["sequence"], spec["learn"]) == (1, True)
+    assert spec["w"] == (np.zeros_like(spec["w"]) + 0.5).tolist()
+    assert max(spec["covariance"]) < 1.0  # one learning execution shrank P from P_0 = 1
 
 
 def test_between_executions_the_service_learns_from_the_log(api: TestClient) -> None:

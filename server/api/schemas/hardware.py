@@ -52,6 +52,7 @@ class HardwareExecution(BaseModel):
     learn: bool = Field(description="Whether the runtime applies eq. 10-13 at every step.")
     learning_execution: bool = Field(description="False: a check with the TP's weights fixed.")
     w: Matrix = Field(description="TP weights to start from, Shape (M, N) [N m].")
+    covariance: list[float] = Field(description="Eq. 11's P per basis to start from, (N,).")
     n_basis: int
     alpha_s: float
     tau_s: float
