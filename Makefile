@@ -14,7 +14,13 @@ LOCK := constraints.txt
 MENAGERIE_ROOT ?= $(abspath ../shared/menagerie)
 export MENAGERIE_ROOT
 
-.PHONY: run test lint typecheck pytest bench lock clean
+# pytest-xdist workers: one per core ("auto"); TEST_WORKERS=0 runs the tests in one process.
+TEST_WORKERS ?= auto
+# Tests marked so (pyproject's markers) stay out of `make test-fast`.
+FAST := not slow and not e2e and not browser and not failover
+PYTEST := $(PY) -m pytest -n $(TEST_WORKERS) --dist loadscope
+
+.PHONY: run test test-fast lint typecheck pytest bench lock clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -40,9 +46,13 @@ typecheck: $(STAMP)
 	$(VENV)/bin/mypy
 
 pytest: $(STAMP)
-	$(PY) -m pytest
+	$(PYTEST)
 
 test: lint typecheck pytest
+
+# The quick lane: unit tests on every core, no browser, failover or long simulation.
+test-fast: lint $(STAMP)
+	$(PYTEST) -m '$(FAST)'
 
 bench: $(STAMP)
 	$(PY) -m bench

@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import uuid
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 from sqlalchemy import text
@@ -113,3 +114,24 @@ def empty_tables(database: Database) -> None:
     with database.engine.begin() as connection:
         for table in reversed(Base.metadata.sorted_tables):
             connection.execute(text(f"DELETE FROM {table.name}"))
+
+
+_E2E = Path(__file__).resolve().parent / "e2e"
+
+
+#: Markers of the long tests (pyproject's markers): their modules go first.
+_LONG = ("slow", "e2e", "browser", "failover")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Everything under tests/e2e is ``e2e``, kept out of ``make test-fast`` by the marker.
+
+    Then the modules that hold a long test move to the front, each still whole: ``make
+    test``'s xdist workers take one module at a time (``--dist loadscope``, so a module's
+    fixtures are built once), and the longest first keeps both busy to the end.
+    """
+    for item in items:
+        if _E2E in item.path.parents:
+            item.add_marker(pytest.mark.e2e)
+    long_modules = {item.path for item in items if any(item.get_closest_marker(m) for m in _LONG)}
+    items.sort(key=lambda item: item.path not in long_modules)  # stable: order kept within

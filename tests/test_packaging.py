@@ -31,7 +31,16 @@ PACKAGES = tuple(
 )
 #: The extras a deployment may install; ``dev`` is them and the tools of DEV_TOOLS.
 RUNTIME_EXTRAS = ("server", "team", "viewer", "reports")
-DEV_TOOLS = {"pytest", "hypothesis", "ruff", "mypy", "pyyaml", "schemathesis", "playwright"}
+DEV_TOOLS = {
+    "pytest",
+    "pytest-xdist",
+    "hypothesis",
+    "ruff",
+    "mypy",
+    "pyyaml",
+    "schemathesis",
+    "playwright",
+}
 #: The extras each part of the code needs beyond the base install (the longest matching
 #: path prefix wins). The base is the learning core: ``import cmpdb`` for library users.
 NEEDS: dict[str, tuple[str, ...]] = {

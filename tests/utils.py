@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -155,13 +156,35 @@ def table_snapshot(engine) -> dict[str, list[tuple]]:
     return snapshot
 
 
+#: Under pytest-xdist each worker hands out ports from its own block, below Linux's
+#: ephemeral range (32768-60999), so two workers never race for one port and no outgoing
+#: connection is given it meanwhile; one process alone lets the OS pick.
+_PORT_BLOCK_START, _PORT_BLOCK_SIZE = 20000, 1000
+_next_port: list[int] = []
+
+
 def free_port() -> int:
-    """A TCP port free right now on 127.0.0.1 (the OS picks it)."""
+    """A TCP port free right now on 127.0.0.1, never handed to another xdist worker."""
     import socket
 
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")  # "gw0", "gw1", ...
+    if not worker.startswith("gw"):
+        with socket.socket() as sock:
+            sock.bind(("127.0.0.1", 0))
+            return int(sock.getsockname()[1])
+    block = _PORT_BLOCK_START + int(worker[2:]) * _PORT_BLOCK_SIZE
+    if not _next_port:
+        _next_port.append(block)
+    for _ in range(_PORT_BLOCK_SIZE):
+        port = _next_port[0]
+        _next_port[0] = block + (port + 1 - block) % _PORT_BLOCK_SIZE  # round the block
+        with socket.socket() as sock:
+            try:
+                sock.bind(("127.0.0.1", port))
+            except OSError:
+                continue  # still held by an earlier test's server
+            return port
+    raise RuntimeError(f"no free port in {block}-{block + _PORT_BLOCK_SIZE - 1}")
 
 
 def learn_into_provider(

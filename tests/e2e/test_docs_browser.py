@@ -18,6 +18,8 @@ from server.settings import Settings
 from tests.e2e.test_viewer_browser import CHROMIUM, CHROMIUM_ARGS
 from tests.utils import serving_in_thread
 
+pytestmark = pytest.mark.browser  # a real chromium: not in make test-fast
+
 LOOPBACK = frozenset({"127.0.0.1", "localhost", "::1"})
 #: What each page shows for POST /api/v1/cmps (operation id cmps-create, tag cmps).
 RENDERED = {

@@ -40,6 +40,8 @@ from tests.utils import demonstration_body
 from web_viewer.geometry import geom_meshes
 from web_viewer.paths import BLACK, RED
 
+pytestmark = pytest.mark.browser  # a real chromium: not in make test-fast
+
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "screenshots"
 #: What GUI_SHOWS_JOB waits for, piece by piece (printed when it times out).
 STATE = """() => ({

@@ -30,6 +30,8 @@ from tests.e2e.viewer_pixels import FILL_SHARE, color_mask, framing, scene_pixel
 from tests.utils import cmp_create_body, demonstration_body, free_port
 from web_viewer.paths import BLACK, BLUE, PURPLE, RED
 
+pytestmark = pytest.mark.browser  # a real chromium: not in make test-fast
+
 CHROMIUM = Path("/usr/bin/chromium")
 SCREENSHOT = Path(__file__).resolve().parents[1] / "output" / "viewer.png"
 SCREENSHOT_PICKED = SCREENSHOT.with_name("viewer_iteration0.png")

@@ -40,6 +40,8 @@ from tests.e2e.test_viewer_browser import (  # the browser, the service and what
 )
 from tests.utils import cmp_create_body, demonstration_body
 
+pytestmark = pytest.mark.browser  # a real chromium: not in make test-fast
+
 SCREENSHOT_PROXIED = SCREENSHOT.with_name("viewer_proxied.png")
 #: The close code a websocket opened by the page gets (or "message" if it was let in).
 SOCKET_CLOSE_CODE = """([url, protocol]) => new Promise((resolve) => {

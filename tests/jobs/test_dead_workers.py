@@ -37,7 +37,7 @@ INTERRUPT_LIMIT_S = 5.0
 #: tracker), the watch thread within 0.25 s; the rest is margin.
 ORPHAN_LIMIT_S = 5.0
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.failover]
 
 
 def _expand_cmps(database: Database, job_id: int) -> Counter[str]:

@@ -38,7 +38,7 @@ ANGLES = 2.0 * np.pi * np.arange(8) / 8
 QUERIES = [[0.1 * np.cos(a), 0.1 * np.sin(a), 3.0, 0.0] for a in ANGLES]
 TAKEOVER_LIMIT_S = 60.0
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.failover]
 
 
 def _poll(check: Callable[[], object], timeout_s: float, what: str) -> object:

@@ -37,6 +37,8 @@ from web_viewer.geometry import geom_meshes
 from web_viewer.gui import job_line
 from web_viewer.paths import BLACK, ORANGE, PURPLE, RED
 
+pytestmark = pytest.mark.browser  # a real chromium: not in make test-fast
+
 ROBOT = "coman_arm_hammer"
 SCREENSHOT_HAMMER = SCREENSHOT.with_name("viewer_hammer.png")
 README_SCREENSHOT = Path(__file__).resolve().parents[2] / "web_viewer" / "screenshot_hammer.png"
