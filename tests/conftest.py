@@ -133,5 +133,10 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
         if _E2E in item.path.parents:
             item.add_marker(pytest.mark.e2e)
+        # schemathesis' parametrized items on pytest 9 share one node id (no "[...]"), and
+        # xdist runs one item per id: each gets its name's, as a pytest parametrize would.
+        # (test_fuzz's test_every_operation_got_its_examples fails if this stops working.)
+        if item.parent is not None and not item.nodeid.endswith(item.name):
+            item._id = item.parent.id.child(item.name)  # pytest's own rule for a child's id
     long_modules = {item.path for item in items if any(item.get_closest_marker(m) for m in _LONG)}
     items.sort(key=lambda item: item.path not in long_modules)  # stable: order kept within

@@ -45,6 +45,7 @@ DEV_TOOLS = {
 #: path prefix wins). The base is the learning core: ``import cmpdb`` for library users.
 NEEDS: dict[str, tuple[str, ...]] = {
     "cmpdb/": (),
+    "cmpdb/robot_client.py": ("server",),  # `cmpdb robot-client`: the HTTP client
     "server/__init__.py": (),
     "server/extras.py": (),
     "server/cli/__init__.py": (),  # imports nothing: server.cli.main loads without typer
@@ -57,6 +58,7 @@ NEEDS: dict[str, tuple[str, ...]] = {
     "db/__init__.py": (),
     "db/vocabulary.py": (),  # the enums: web_viewer shares them
     "server/jobs/distributed.py": ("server", "team"),
+    "server/jobs/team_worker.py": ("server", "team"),
     "web_viewer/": ("viewer",),
     "web_viewer/database.py": ("server", "viewer"),  # the viewer's adapter on db/
     "server/reports/": ("reports",),

@@ -11,7 +11,6 @@ from sqlalchemy import CursorResult, select, update
 from sqlalchemy.orm import Session
 
 from db.base import utcnow
-from db.errors import RecordNotFoundError
 from db.hardware_models import HardwareSessionRecord
 from db.models import JobRecord, JobStatus
 from db.repository.job_states import set_status
@@ -50,11 +49,14 @@ def create_hardware_job(
 
 
 def get_session(session: Session, *, job_id: int) -> HardwareSessionRecord:
-    """The robot side of hardware job ``job_id``; RecordNotFoundError for any other job."""
+    """The robot side of hardware job ``job_id``: RecordNotFoundError (404) for an unknown
+    job, JobStateError (409) for a job of another type, which no robot client runs."""
     record = session.get(HardwareSessionRecord, job_id)
     if record is None:
-        get_job(session, job_id=job_id)  # 404 for an unknown job
-        raise RecordNotFoundError("hardware job", job_id)
+        job = get_job(session, job_id=job_id)
+        raise JobStateError(
+            job_id, job.status, f"it is a {job.type} job: only hardware jobs have a robot client"
+        )
     return record
 
 

@@ -41,6 +41,10 @@ LEAST_ROLE: dict[tuple[str, str], Role | None] = {
     ("GET", "/api/v1/jobs/{job_id}/iterations"): Role.READER,
     ("POST", "/api/v1/jobs/{job_id}/cancel"): Role.WRITER,
     ("POST", "/api/v1/jobs/{job_id}/resume"): Role.WRITER,
+    # a robot client of a hardware job: its key is a writer's
+    ("POST", "/api/v1/jobs/{job_id}/claim"): Role.WRITER,
+    ("POST", "/api/v1/jobs/{job_id}/executions/next"): Role.WRITER,
+    ("POST", "/api/v1/jobs/{job_id}/executions"): Role.WRITER,
     ("GET", "/api/v1/jobs/{job_id}/events"): Role.READER,
     ("GET", "/api/v1/keys"): Role.ADMIN,
     ("POST", "/api/v1/keys"): Role.ADMIN,

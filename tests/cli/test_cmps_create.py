@@ -78,7 +78,9 @@ def test_a_bad_file_is_named_and_nothing_is_stored(remote: Remote, tmp_path: Pat
     assert failed_cleanly(result), result.output
     said = " ".join(result.output.split())  # rich wraps the error at the console's width
     assert said.startswith("error: nothing was sent:"), said
-    assert f"{bad}: line 3: 3 values; the header names 4 (t,x,y,z)" in said
+    # rich may break the line anywhere in the long path: compare without the whitespace
+    named = f"{bad}: line 3: 3 values; the header names 4 (t,x,y,z)"
+    assert "".join(named.split()) in "".join(said.split()), said
     # What the service refuses stores nothing either: n_basis above the 120 samples.
     few = _recording(tmp_path / "few.csv", seed=4, noise_m=0.0)
     refused = _create(remote, "--name", "x", "--demo", str(few), "--n-basis", "600")

@@ -30,13 +30,14 @@ def test_the_api_literals_are_the_enum_values(literal: object, enum: type) -> No
 
 
 def test_the_learning_core_provenances_are_known() -> None:
-    """expansion.py spells three as strings (the pure core imports no db)."""
+    """expansion.py spells three as strings (the pure core imports no db); the other two
+    come from outside the simulation's learning (an import, a hardware job)."""
     spelled = {
         expansion.PROVENANCE_ZERO,
         expansion.PROVENANCE_GENERALIZED,
         expansion.PROVENANCE_LEARNED_FROM_GENERALIZED,
     }
-    assert spelled == set(v.Provenance) - {v.Provenance.IMPORTED}
+    assert spelled == set(v.Provenance) - {v.Provenance.IMPORTED, v.Provenance.LEARNED_ON_HARDWARE}
 
 
 def test_job_statuses_split_into_active_and_finished() -> None:
