@@ -13,6 +13,8 @@ import pytest
 
 from bench.service import serving
 
+pytestmark = pytest.mark.slow  # each example learns end to end: not in make test-fast
+
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 README = EXAMPLES.parent / "README.md"
 #: Where the README's quick start finds `make run`'s service.

@@ -33,6 +33,8 @@ from server.settings import Settings
 from tests.conftest import empty_tables
 from tests.utils import cheap_key_hasher, circle_queries, cmp_create_body, synthetic_learned_cmp
 
+pytestmark = pytest.mark.slow  # ~90 s of fuzzing: not in make test-fast
+
 SEED = 12
 MAX_EXAMPLES = 50
 SCENARIOS = 100

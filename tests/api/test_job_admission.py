@@ -105,6 +105,7 @@ def _stored_unreachable(database: Database) -> tuple[int, int]:
     return cmp_id, failure.index
 
 
+@pytest.mark.slow  # jobs learned: not in make test-fast
 def test_a_cmp_job_needs_a_movement_it_can_run(queued_only: TestClient, database: Database) -> None:
     cmp_id, index = _stored_unreachable(database)
     for kind in ("learn", "evaluate"):

@@ -8,6 +8,7 @@ import time
 from typing import Any
 
 import numpy as np
+import pytest
 from fastapi.testclient import TestClient
 
 from server.learning.demos import min_jerk_demo
@@ -118,6 +119,7 @@ def _wait(api: TestClient, job_id: int, timeout_s: float = 120.0) -> dict[str, A
     raise AssertionError(f"job {job_id} still {job['status']} after {timeout_s} s")
 
 
+@pytest.mark.slow  # a job learned: not in make test-fast
 def test_learn_with_a_registered_robot_and_delete_it_only_when_unused(api: TestClient) -> None:
     robot = _register(api)
     demo = _demonstration(robot["home_ee_position"], (0.06, 0.04, 0.0), 1.0)

@@ -133,6 +133,7 @@ def test_a_movement_that_starts_away_from_home_is_learned_from_there(
     assert queued.status_code == 202, queued.text
 
 
+@pytest.mark.slow  # minute-long plans: not in make test-fast
 def test_jobs_refuse_movements_longer_than_a_minute(api: TestClient) -> None:
     """A 1e4 s demonstration was stored and could be learned: about 30 GB and 13 hours of
     simulation (120 s measured at 384 MB and 38 s an execution). Stored yes, run no."""

@@ -80,6 +80,7 @@ def learned(service: Service) -> int:
     return cmp_id
 
 
+@pytest.mark.slow  # a job learned: not in make test-fast
 def test_events_resume_after_a_dropped_connection_and_wait(service: Service) -> None:
     transport = DroppingTransport()
     with service.client(transport=transport) as client:

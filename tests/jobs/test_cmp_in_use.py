@@ -3,6 +3,7 @@ still needs cannot be deleted, and where a learned TP came from stays true."""
 
 from __future__ import annotations
 
+import pytest
 from fastapi.testclient import TestClient
 
 from tests.jobs.conftest import SLOW_DURATION_S, SLOW_JOB, finished, reach_body, wait_for
@@ -24,6 +25,7 @@ def _payload_cmp(client: TestClient, payload_kg: float, name: str) -> int:
     return int(created.json()["id"])
 
 
+@pytest.mark.slow  # jobs learned: not in make test-fast
 def test_jobs_run_the_payload_the_query_names(jobs_api: TestClient) -> None:
     """A goal_duration_payload CMP of 1.5 kg was evaluated (and learned) at 0 kg: its zero-TP
     e_p equalled the 0 kg CMP's (16.30 for both, measured by a new user)."""
@@ -59,6 +61,7 @@ def test_a_cmp_in_use_by_an_unfinished_job_is_not_deleted(jobs_api: TestClient) 
     assert jobs_api.delete(f"{CMPS}/{cmp_id}").status_code == 204  # nothing needs it now
 
 
+@pytest.mark.slow  # jobs learned: not in make test-fast
 def test_init_current_needs_a_tp_and_keeps_provenance_true(jobs_api: TestClient) -> None:
     untrained = jobs_api.post(CMPS, json=reach_body((0.1, 0.0, 0.0), "untrained")).json()
     refused = jobs_api.post(

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from fastapi.testclient import TestClient
 
 from tests.jobs.conftest import finished, reach_body, wait_for
@@ -21,6 +22,7 @@ def _learn(client: TestClient, robot: str) -> tuple[dict, list[dict]]:
     return done, rows
 
 
+@pytest.mark.slow  # a hammer job: not in make test-fast
 def test_peak_contact_force_is_stored_and_streamed(jobs_api: TestClient) -> None:
     job, rows = _learn(jobs_api, "coman_arm_obstacle")
     assert rows, job

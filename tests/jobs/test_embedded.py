@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 from fastapi.testclient import TestClient
 
 from server.api.main import create_app
@@ -84,6 +85,7 @@ def test_cancel_takes_effect_within_one_iteration(jobs_api: TestClient) -> None:
     assert jobs_api.post(f"/api/v1/jobs/{job_id}/cancel").status_code == 409
 
 
+@pytest.mark.slow  # a restart mid-job: not in make test-fast
 def test_restart_interrupts_and_resume_continues_from_the_persisted_tp(tmp_path) -> None:
     settings = jobs_settings(tmp_path)
     with TestClient(create_app(settings)) as client:
@@ -109,6 +111,7 @@ def test_restart_interrupts_and_resume_continues_from_the_persisted_tp(tmp_path)
     assert [row["iteration"] for row in after] == list(range(len(after)))
 
 
+@pytest.mark.slow  # three jobs learned: not in make test-fast
 def test_two_jobs_at_once_and_an_expand_job(jobs_api: TestClient) -> None:
     first = _cmp(jobs_api, (0.14, 0.0, 0.0), "a")
     second = _cmp(jobs_api, (0.0, 0.14, 0.0), "b")

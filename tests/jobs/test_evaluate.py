@@ -10,6 +10,8 @@ from server.learning.params import learning_params
 from server.learning.robots import load_robot
 from tests.jobs.conftest import finished, reach_body, wait_for
 
+pytestmark = pytest.mark.slow  # learn and evaluate jobs: not in make test-fast
+
 
 def _learned_cmp(client: TestClient, **job) -> tuple[int, dict]:
     created = client.post("/api/v1/cmps", json=reach_body((0.0, 0.1, 0.0), "eval"))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import pytest
 from fastapi.testclient import TestClient
 
 from tests.jobs.conftest import finished, wait_for
@@ -13,6 +14,7 @@ from tests.jobs.conftest import finished, wait_for
 QUERIES = [[0.1, 0.0], [0.8, 0.0], [0.0, 0.1]]
 
 
+@pytest.mark.slow  # an expand job: not in make test-fast
 def test_expand_goes_on_after_a_failed_query(jobs_api: TestClient) -> None:
     body = {"type": "expand", "robot": "coman_arm", "queries": QUERIES}  # 15 executions
     accepted = jobs_api.post("/api/v1/jobs", json=body)

@@ -10,6 +10,8 @@ from server.api.main import create_app
 from tests.jobs.conftest import finished, jobs_settings, reach_body, wait_for
 from tests.utils import cmp_create_body
 
+pytestmark = pytest.mark.slow  # expand jobs on a fresh database: not in make test-fast
+
 BACKENDS = ["sqlite", "postgresql"]
 
 

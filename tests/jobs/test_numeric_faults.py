@@ -30,6 +30,7 @@ def _non_finite_cells(database) -> dict[str, int]:
     return found
 
 
+@pytest.mark.slow  # one job per setting: not in make test-fast
 @pytest.mark.parametrize("settings", ABSURD)
 def test_absurd_learning_settings_fail_cleanly(jobs_api: TestClient, settings) -> None:
     created = jobs_api.post("/api/v1/cmps", json=reach_body((0.1, 0.0, 0.0), "absurd"))

@@ -25,6 +25,9 @@ from server.jobs.execute import run_job
 from tests.jobs.paused_runner import WORKER
 from tests.jobs.processes import REPO_ROOT, poll, process_state
 
+# SIGSTOP past a takeover: not in make test-fast
+pytestmark = [pytest.mark.slow, pytest.mark.failover]
+
 #: Three 0.5 s reaches (dx, dy, duration_s, payload_kg): a job of a few seconds.
 QUERIES = [[0.1, 0.0, 0.5, 0.0], [0.0, 0.1, 0.5, 0.0], [-0.1, 0.0, 0.5, 0.0]]
 

@@ -4,12 +4,15 @@ from home, and an expand job in the start_goal space, on the embedded runner."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from fastapi.testclient import TestClient
 
 from server.learning.demos import min_jerk_demo
 from server.learning.robots import load_robot
 from server.learning.workspace import START_TOLERANCE_M
 from tests.jobs.conftest import DURATION_S, finished, wait_for
+
+pytestmark = pytest.mark.slow  # jobs learned from start postures: not in make test-fast
 
 
 def _first_postures(client: TestClient, job_id: int) -> dict[int, list[np.ndarray]]:

@@ -53,6 +53,7 @@ def stop(worker: processes.subprocess.Popen[bytes]) -> None:
             worker.wait()
 
 
+@pytest.mark.slow  # a worker process: not in make test-fast
 def test_worker_runs_at_the_job_niceness(
     fresh_db_url: Callable[[str], str], tmp_path: Path
 ) -> None:

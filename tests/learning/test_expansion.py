@@ -20,6 +20,8 @@ from server.learning.sim.factory import make_engine
 from server.learning.sim.plan import plans_for
 from tests.utils import iiwa_or_skip
 
+pytestmark = pytest.mark.slow  # the paper's Exp. 2, learned: not in make test-fast
+
 
 @pytest.fixture(scope="module")
 def coman():

@@ -16,6 +16,8 @@ from server.learning.robots import load_robot
 from server.learning.sim.factory import make_engine
 from server.learning.sim.plan import ExecutionPlan, plans_for
 
+pytestmark = pytest.mark.slow  # batched expansions, learned: not in make test-fast
+
 #: Six goals on a 10 cm circle; reaches of 0.5 s, and 0.6 s where dy < 0 (plans of two
 #: lengths in one round: the engine batches them separately).
 QUERIES = [

@@ -14,6 +14,8 @@ from server.experiments.hammer import PRE_CONTACT_MEAN_ERROR_M, run_hammer, stri
 from server.experiments.scored import mean_after_contact_n, smoothed_peak_n
 from server.learning.robots import load_robot
 
+pytestmark = pytest.mark.slow  # the hammer protocol: not in make test-fast
+
 KEYS = {
     "hammer": {
         "iterations",

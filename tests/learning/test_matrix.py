@@ -15,6 +15,8 @@ from server.learning.sim.factory import make_engine
 from server.learning.sim.plan import ExecutionPlan
 from tests.utils import iiwa_or_skip
 
+pytestmark = pytest.mark.slow  # learns the matrix's movements: not in make test-fast
+
 BY_NAME = {m.name: m for m in movements()}
 #: The slowest rows of `make bench`'s learning matrix and their measured executions (the
 #: fixed-TP checks included): coman_arm 10, 7, 5, 6, 5; iiwa14 3-4 (its maximum is 4).

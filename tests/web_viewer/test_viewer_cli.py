@@ -8,12 +8,14 @@ import sys
 import time
 
 import httpx
+import pytest
 
 from db.engine import Database
 from db.migrate import upgrade
 from tests.utils import free_port
 
 
+@pytest.mark.slow  # a viewer process: not in make test-fast
 def test_viewer_command_serves_until_sigterm(tmp_path) -> None:
     url = f"sqlite:///{tmp_path / 'viewer.sqlite3'}"
     database = Database.connect(url)
