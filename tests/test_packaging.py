@@ -40,6 +40,8 @@ DEV_TOOLS = {
     "pyyaml",
     "schemathesis",
     "playwright",
+    "movement-primitives",  # bench/dmp_fit's comparison
+    "pytransform3d",
 }
 #: The extras each part of the code needs beyond the base install (the longest matching
 #: path prefix wins). The base is the learning core: ``import cmpdb`` for library users.
