@@ -18,7 +18,7 @@ with needs("server", "the cmpdb command"):
 from server.cli import learn, robot_client
 from server.cli.local import audit, db, keys, reproduce, serve, viewer, worker
 from server.cli.local import robots as local_robots
-from server.cli.remote import cmps, expand, generalize, jobs, robots
+from server.cli.remote import cmps, expand, generalize, hardware, jobs, robots
 from server.cli.root import last_resort, root
 
 Command = Callable[..., Any]
@@ -69,13 +69,14 @@ GROUPS: dict[str, tuple[str, dict[str, Command]]] = {
         },
     ),
     "jobs": (
-        "Learning jobs of a service: list, show, watch, cancel, resume.",
+        "Learning jobs of a service: list, show, watch, cancel, resume, create-hardware.",
         {
             "list": jobs.list_jobs,
             "show": jobs.show,
             "watch": jobs.watch,
             "cancel": jobs.cancel,
             "resume": jobs.resume,
+            "create-hardware": hardware.create_hardware,
         },
     ),
 }
