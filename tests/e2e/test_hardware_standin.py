@@ -148,3 +148,5 @@ def test_a_killed_robot_client_resumes_and_completes(
     assert len(e_p) > stored  # it went on from the stored executions
     rows = client.list_iterations(job_id, limit=200).data
     assert [row.iteration for row in rows] == list(range(len(e_p)))  # none twice, none lost
+    print(f"killed robot client: {stored} executions stored before the kill, interrupted, "
+          f"resumed, e_c met after {len(e_p)} in all")  # fmt: skip
