@@ -23,8 +23,6 @@ from server.settings import Settings
 from tests.cli.conftest import invoke
 from tests.utils import serving_in_thread
 
-pytestmark = pytest.mark.slow
-
 ROOT = Path(__file__).resolve().parents[2]
 SECTION = "From simulation to the robot"
 README_URL = "http://127.0.0.1:8000"
@@ -66,6 +64,7 @@ def test_the_workflow_names_every_step() -> None:
     assert any(line.startswith("generalize") for line in shown), shown
 
 
+@pytest.mark.slow  # a learn job and a hardware job: about 5 s here
 def test_the_readme_workflow_runs_as_shown(service: str, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(ROOT)
     _, commands = workflow()
