@@ -15,6 +15,7 @@ from collections.abc import Callable
 from db.migrate import SCHEMA_LOCK_KEY
 from server.extras import needs
 from server.jobs.execute import run_job
+from server.jobs.heartbeat import EXIT_HEARTBEAT_LOST
 from server.jobs.team_worker import TeamWorker
 
 with needs("team", "the procrastinate job runner (team mode)"):
@@ -122,8 +123,12 @@ def run_worker(database_url: str, *, concurrency: int = 1, wait: bool = True) ->
     try:
         asyncio.run(_work(database_url, concurrency=concurrency, wait=wait))
     except procrastinate.exceptions.ConnectorException as exc:  # a query of the loop itself
-        log.critical("cmpdb worker exits: its job queue failed (%r)", exc)
-        raise
+        # The database dropped the queue's connections (terminated backends, a restart): as
+        # for a lost heartbeat, a temporary failure, worth the supervisor's restart.
+        log.critical(
+            "cmpdb worker exits (status %d): its job queue failed (%r)", EXIT_HEARTBEAT_LOST, exc
+        )
+        raise SystemExit(EXIT_HEARTBEAT_LOST) from exc
 
 
 #: Worker heartbeat period and the silence after which a worker counts as dead [s]: a job

@@ -132,7 +132,9 @@ def test_terminated_backends_the_heartbeat_comes_back_or_the_worker_exits(
             recovered = functools.partial(_recovery, url, worker, worker_id, before)
             outcome = processes.poll(recovered, RECOVER_S, "a heartbeat, or the worker's exit")
             outcomes.append(outcome)
-            if outcome == "exited":  # its supervisor's part: a new worker
+            # exited: its heartbeat lost for LOST_S, or its queue's LISTEN connection gone
+            # first; both exit EX_TEMPFAIL. Then its supervisor's part: a new worker.
+            if outcome == "exited":
                 assert worker.returncode == EXIT_HEARTBEAT_LOST, log.read_text()
                 assert "cmpdb worker exits" in log.read_text()
                 worker = processes.worker(url, log)
