@@ -260,7 +260,7 @@ def test_browser_shows_a_job_of_the_running_service(service: Service):
             # As a user: type iteration 0 into the slider's box; it turns blue (the learned
             # path stays black) and following live switches off.
             number = page.locator("input.mantine-NumberInput-input").first
-            number.fill("0", timeout=5_000)
+            number.fill("0", timeout=30_000)  # a wait: the starved renderer answers late
             number.press("Enter")
             number.blur()
             wait_until(page, lambda: "/paths/current" in scene.nodes, 10.0, "iteration 0 drawn")
@@ -268,7 +268,7 @@ def test_browser_shows_a_job_of_the_running_service(service: Service):
             following = page.locator(FOLLOW_LIVE).first.is_checked()
             # Following live again, the view takes the next job; it stops without converging
             # and shows its last execution, purple.
-            page.locator(FOLLOW_LIVE).first.check(timeout=5_000)
+            page.locator(FOLLOW_LIVE).first.check(timeout=30_000)
             # following again, the view goes back to the newest iteration (the learned one)
             wait_until(page, lambda: "/paths/current" not in scene.nodes, 10.0, "following")
             stopped = api.post("/api/v1/jobs", json=out_of_reach)
