@@ -1,0 +1,46 @@
+"""Small upward reaches on coman_arm stall just above e_c: Coulomb friction is the cause.
+
+Issue 25 asks for 1 s upward reaches of 2, 5 and 10 cm to converge within 8 executions.
+They do not yet (measured: 2 cm and 5 cm not converged after 15, e_p 4.60 -> 1.21 and
+5.14 -> 1.00 mm mean; 10 cm converged after 10). The remaining error is lateral, with the
+shoulder joints stuck in stiction: eq. 13's signal from a ~1 mm error is far below the
+0.5-0.8 N m friction of coman_arm's joints, so each execution moves the TP by little.
+This test measures that the friction, not the method, makes the difference.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from server.experiments.matrix import Movement, run_matrix
+from server.learning.robots import load_robot
+
+pytestmark = pytest.mark.slow  # learns 6 movements (about 5 s)
+
+UPWARD_CM = (2, 5, 10)
+
+
+def _upward() -> list[Movement]:
+    return [Movement(f"1 s up {cm} cm", (0.0, 0.0, cm / 100)) for cm in UPWARD_CM]
+
+
+def test_coulomb_friction_is_what_stalls_small_upward_reaches_on_coman_arm() -> None:
+    coman = load_robot("coman_arm")
+
+    def frictionless_spec():
+        spec = coman.spec_factory()
+        for joint in spec.joints:
+            joint.frictionloss = 0.0
+        return spec
+
+    frictionless = dataclasses.replace(coman, spec_factory=frictionless_spec)
+    with_friction = [row.result for row in run_matrix(coman, _upward())]
+    without = [row.result for row in run_matrix(frictionless, _upward())]
+    # Measured without friction: 3 executions each (e_p 4.06 -> 0.57, 4.16 -> 0.59,
+    # 4.23 -> 0.64 mm mean).
+    assert all(r.converged and r.executions <= 4 for r in without)
+    # With friction: 15 (not converged), 15 (not converged) and 10 executions, 40 against 9.
+    # Once all three converge within 8, they belong in the learning matrix (issue 25).
+    assert sum(r.executions for r in with_friction) >= 2 * sum(r.executions for r in without)
