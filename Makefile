@@ -26,12 +26,16 @@ $(PY):
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 
+# `python -m server.learning.native` builds the exact engine's compiled loop ahead (it also
+# builds on first use; without a C++ compiler the engine runs numpy, and this says so).
 $(RUN_STAMP): $(PY) pyproject.toml $(LOCK)
 	$(PY) -m pip install --quiet --no-warn-script-location -c $(LOCK) -e '.[$(RUN_EXTRAS)]'
+	$(PY) -m server.learning.native
 	touch $(RUN_STAMP)
 
 $(STAMP): $(PY) pyproject.toml $(LOCK)
 	$(PY) -m pip install --quiet --no-warn-script-location -c $(LOCK) -e '.[dev]'
+	$(PY) -m server.learning.native
 	touch $(STAMP) $(RUN_STAMP)
 
 run: $(RUN_STAMP)

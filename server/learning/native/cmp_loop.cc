@@ -1,0 +1,260 @@
+// The per-step loop of the exact engine (sim/engine.py, PerStepEngine._run_group) in C++17:
+// eq. 7's command, eq. 13's learning signal and eq. 10's weight update at every control step
+// of B simulations, around mj_step1 / mj_step2, with no Python between the steps.
+//
+// Same arithmetic as the numpy path (server/learning/impedance.py, learning_signal.py), so the
+// two agree to rounding (tests/learning/test_native_core.py). Each simulation owns its MjData
+// and its weights, so simulations are independent: a thread runs whole simulations, step
+// after step, and no step waits for another simulation.
+//
+// Built and loaded by server/learning/native/__init__.py (ctypes); the struct below is
+// mirrored there field by field.
+
+#include <mujoco/mujoco.h>
+
+#include <cmath>
+#include <cstring>
+#include <thread>
+#include <vector>
+
+namespace {
+
+struct CmpGroup {
+  const mjModel* model;
+  mjData** datas;           // (B,) one MjData per simulation
+  int nsim;                 // B
+  int n_steps;              // L
+  int n_joints;             // M == nv == nq == nu
+  int n_basis;              // N
+  int nthread;
+  int key_home;             // keyframe every simulation starts from (its other state)
+  int site_ee;              // end-effector site
+  int learning;             // eq. 13 computed at all (some simulation learns)
+  int anti_windup;
+  int learn_in_contact;
+  int touches;              // the scene has environment bodies: read contact forces
+  double dt_s;
+  double kp_n_per_m, kd_ns_per_m, kn_nms_per_rad, ki, kq_nm_per_rad;
+  double alpha_t, beta_t;   // eq. 13
+  double pinv_damping_m2;
+  const double* p_d_m;       // (L, B, 3)
+  const double* p_dot_d_m_s;  // (L, B, 3)
+  const double* p_ddot_d_m_s2;  // (L, B, 3)
+  const double* psi_n;       // (L, B, N) normalized bases, eq. 8
+  const double* step_gain;   // (L, B, N) psi P(k+1) of eq. 10 (zero where b does not learn)
+  const double* q0_rad;      // (B, nq) start postures (also the posture spring's q_0)
+  const double* tau_max_nm;  // (M,)
+  const double* limit_w_nm;  // (B, M) anti-windup bound on a row of W (inf: fixed TP)
+  const signed char* geom_side;  // (ngeom,) +1 robot, -1 environment, 0 other (contact.py)
+  double* W;                 // (B, M, N) in place
+  double* p_rec_m;           // (L, B, 3)
+  double* q_rec_rad;         // (L, B, nq)
+  double* tau_rec_nm;        // (L, B, M), unsaturated command
+  double* force_rec_n;       // (L, B)
+  int* failed;               // (B,)
+};
+
+// y = A^-1 b for a 3x3 A by Gaussian elimination with partial pivoting (LAPACK gesv's
+// method, as numpy.linalg.solve uses): A and b are overwritten.
+void solve3(double A[3][3], double b[3], double y[3]) {
+  int order[3] = {0, 1, 2};
+  for (int c = 0; c < 3; ++c) {
+    int pivot = c;
+    for (int r = c + 1; r < 3; ++r) {
+      if (std::fabs(A[order[r]][c]) > std::fabs(A[order[pivot]][c])) pivot = r;
+    }
+    std::swap(order[c], order[pivot]);
+    const int rc = order[c];
+    for (int r = c + 1; r < 3; ++r) {
+      const int rr = order[r];
+      const double f = A[rr][c] / A[rc][c];
+      for (int j = c; j < 3; ++j) A[rr][j] -= f * A[rc][j];
+      b[rr] -= f * b[rc];
+    }
+  }
+  for (int c = 2; c >= 0; --c) {
+    const int rc = order[c];
+    double s = b[rc];
+    for (int j = c + 1; j < 3; ++j) s -= A[rc][j] * y[j];
+    y[c] = s / A[rc][c];
+  }
+}
+
+// |net contact force on the robot from the scene| during the last step [N] (contact.py).
+double contact_force_n(const CmpGroup& g, const mjData* d) {
+  double total[3] = {0.0, 0.0, 0.0};
+  mjtNum f6[6];
+  for (int i = 0; i < d->ncon; ++i) {
+    const mjContact& c = d->contact[i];
+    if (c.geom[0] < 0 || c.geom[1] < 0) continue;  // a flex contact: neither robot nor scene
+    const int s1 = g.geom_side[c.geom[0]], s2 = g.geom_side[c.geom[1]];
+    if (s1 * s2 != -1 || c.efc_address < 0) continue;  // not robot-vs-scene, or inactive
+    mj_contactForce(g.model, d, i, f6);
+    for (int j = 0; j < 3; ++j) {  // frame^T f: the contact frame's rows are its axes
+      const double on_geom2 = c.frame[j] * f6[0] + c.frame[3 + j] * f6[1] + c.frame[6 + j] * f6[2];
+      total[j] += s2 == 1 ? on_geom2 : -on_geom2;
+    }
+  }
+  return std::sqrt(total[0] * total[0] + total[1] * total[1] + total[2] * total[2]);
+}
+
+// MuJoCo found the simulation unstable (it then resets it silently): steppers.py's _BAD.
+bool bad_state(const mjData* d) {
+  return d->warning[mjWARN_BADQACC].number + d->warning[mjWARN_BADQVEL].number +
+             d->warning[mjWARN_BADQPOS].number >
+         0;
+}
+
+// One simulation b, reset to its start posture, for all L steps.
+void run_simulation(const CmpGroup& g, int b) {
+  const mjModel* m = g.model;
+  mjData* d = g.datas[b];
+  const int B = g.nsim, M = g.n_joints, N = g.n_basis, nv = m->nv;
+  const double* q0 = g.q0_rad + b * nv;
+  mj_resetDataKeyframe(m, d, g.key_home);
+  std::memcpy(d->qpos, q0, sizeof(double) * nv);
+  mj_forward(m, d);
+  for (int w = 0; w < mjNWARNING; ++w) d->warning[w].number = 0;  // failures count from here
+
+  std::vector<double> J(3 * nv), tau_f(M), tau(M), eps(M), tau_0(nv);
+  double* Wb = g.W + static_cast<size_t>(b) * M * N;
+  const double* limit_w = g.limit_w_nm + b * M;
+  double p_dot_prev[3] = {0.0, 0.0, 0.0};
+  bool free_of_contact = true;
+  bool failed = false;
+  const bool nullspace = g.kn_nms_per_rad != 0.0 || g.kq_nm_per_rad != 0.0;
+
+  for (int k = 0; k < g.n_steps; ++k) {
+    const size_t kb = static_cast<size_t>(k) * B + b;
+    // Positions and velocities at the state of step k (mj_step's first half): q, q_dot, p, J.
+    mj_step1(m, d);
+    mj_jacSite(m, d, J.data(), nullptr, g.site_ee);
+    const double* q = d->qpos;
+    const double* q_dot = d->qvel;
+    const double* p = d->site_xpos + 3 * g.site_ee;
+    double p_dot[3], e[3], e_dot[3], force[3], signal[3];
+    for (int i = 0; i < 3; ++i) {
+      double s = 0.0;
+      for (int j = 0; j < nv; ++j) s += J[i * nv + j] * q_dot[j];
+      p_dot[i] = s;
+      e[i] = g.p_d_m[3 * kb + i] - p[i];
+      e_dot[i] = g.p_dot_d_m_s[3 * kb + i] - p_dot[i];
+      force[i] = g.kp_n_per_m * e[i] + g.kd_ns_per_m * e_dot[i];  // eq. 7's task force
+      signal[i] = g.alpha_t * e[i] + g.beta_t * e_dot[i];         // eq. 13's
+    }
+    if (g.ki != 0.0) {  // the acceleration of step k is not known before its torque
+      for (int i = 0; i < 3; ++i) {
+        const double e_ddot = g.p_ddot_d_m_s2[3 * kb + i] - (p_dot[i] - p_dot_prev[i]) / g.dt_s;
+        force[i] = force[i] + g.ki * e_ddot;
+        p_dot_prev[i] = p_dot[i];
+      }
+    }
+    const double* psi = g.psi_n + kb * N;
+    for (int j = 0; j < M; ++j) {  // eq. 8 with w(k), then J^T f of both forces
+      double s = 0.0;
+      for (int n = 0; n < N; ++n) s += Wb[j * N + n] * psi[n];
+      tau_f[j] = s;
+      tau[j] = J[j] * force[0] + J[nv + j] * force[1] + J[2 * nv + j] * force[2] + tau_f[j];
+      eps[j] = J[j] * signal[0] + J[nv + j] * signal[1] + J[2 * nv + j] * signal[2];
+    }
+    if (nullspace) {  // N tau_0 = tau_0 - J^T (J J^T + d I)^-1 J tau_0 (impedance.py)
+      for (int j = 0; j < nv; ++j) {
+        tau_0[j] = -g.kn_nms_per_rad * q_dot[j];
+        if (g.kq_nm_per_rad != 0.0) tau_0[j] = tau_0[j] + g.kq_nm_per_rad * (q0[j] - q[j]);
+      }
+      double A[3][3], rhs[3], y[3];
+      for (int r = 0; r < 3; ++r) {
+        double s = 0.0;
+        for (int j = 0; j < nv; ++j) s += J[r * nv + j] * tau_0[j];
+        rhs[r] = s;
+        for (int c = 0; c < 3; ++c) {
+          double a = 0.0;
+          for (int j = 0; j < nv; ++j) a += J[r * nv + j] * J[c * nv + j];
+          A[r][c] = a + (r == c ? g.pinv_damping_m2 : 0.0);
+        }
+      }
+      solve3(A, rhs, y);
+      for (int j = 0; j < nv; ++j) {
+        tau[j] = tau[j] + (tau_0[j] - (J[j] * y[0] + J[nv + j] * y[1] + J[2 * nv + j] * y[2]));
+      }
+    }
+    std::memcpy(g.p_rec_m + 3 * kb, p, sizeof(double) * 3);
+    std::memcpy(g.q_rec_rad + kb * nv, q, sizeof(double) * nv);
+    std::memcpy(g.tau_rec_nm + kb * M, tau.data(), sizeof(double) * M);
+    // The motors clamp ctrl to +-tau_max (ctrlrange, checked by the engine): the unclipped
+    // command goes in, as in the numpy path. MuJoCo zeroes a non-finite ctrl (mjWARN_BADCTRL).
+    std::memcpy(d->ctrl, tau.data(), sizeof(double) * M);
+    mj_step2(m, d);
+    // A bad state resets the MjData and counts a warning, but a later reset can zero the
+    // counters again (measured on MuJoCo 4.1): the failure is remembered at its step.
+    failed = failed || bad_state(d);
+    if (g.touches) {  // mj_step2 leaves the contacts and constraint forces of this step
+      const double f = contact_force_n(g, d);
+      g.force_rec_n[kb] = f;
+      if (g.learning && !g.learn_in_contact) {  // the opt-in: no learning after contact
+        free_of_contact = free_of_contact && f == 0.0;
+        const double keep = free_of_contact ? 1.0 : 0.0;
+        for (int j = 0; j < M; ++j) eps[j] = eps[j] * keep;
+      }
+    }
+    if (!g.learning) continue;
+    const double* gain = g.step_gain + kb * N;
+    for (int j = 0; j < M; ++j) {  // eq. 10: w(k+1) = w(k) + psi P(k+1) eps(k)
+      double e_j = eps[j];
+      // Anti-windup: none of the push a saturated motor cannot give.
+      if (g.anti_windup && std::fabs(tau[j]) > g.tau_max_nm[j] && e_j * tau[j] > 0.0) e_j = 0.0;
+      double* row = Wb + j * N;
+      for (int n = 0; n < N; ++n) row[n] += e_j * gain[n];
+      if (g.anti_windup) {  // no weight past its motor's limit (NaN stays NaN, as np.clip)
+        const double lim = limit_w[j];
+        for (int n = 0; n < N; ++n) {
+          if (row[n] < -lim) {
+            row[n] = -lim;
+          } else if (row[n] > lim) {
+            row[n] = lim;
+          }
+        }
+      }
+    }
+  }
+  g.failed[b] = failed ? 1 : 0;
+}
+
+void run_range(const CmpGroup* g, int first, int last) {
+  for (int b = first; b < last; ++b) run_simulation(*g, b);
+}
+
+}  // namespace
+
+extern "C" {
+
+// Size of the struct, so the loader can check that its mirror matches.
+int cmp_group_size() { return static_cast<int>(sizeof(CmpGroup)); }
+
+// MuJoCo's version this was compiled against (mjVERSION_HEADER).
+int cmp_mujoco_version() { return mjVERSION_HEADER; }
+
+// Runs the group: simulations split over nthread threads (the caller's included).
+void cmp_run_group(const CmpGroup* g) {
+  const int nthread = g->nthread < 1 ? 1 : (g->nthread > g->nsim ? g->nsim : g->nthread);
+  if (nthread == 1) {
+    run_range(g, 0, g->nsim);
+    return;
+  }
+  std::vector<std::thread> workers;
+  const int per = g->nsim / nthread, extra = g->nsim % nthread;
+  int first = 0;
+  std::vector<std::pair<int, int>> ranges;
+  for (int t = 0; t < nthread; ++t) {
+    const int count = per + (t < extra ? 1 : 0);
+    ranges.emplace_back(first, first + count);
+    first += count;
+  }
+  for (int t = 1; t < nthread; ++t) {
+    workers.emplace_back(run_range, g, ranges[t].first, ranges[t].second);
+  }
+  run_range(g, ranges[0].first, ranges[0].second);
+  for (auto& w : workers) w.join();
+}
+
+}  // extern "C"
