@@ -12,18 +12,27 @@ Two backends run the same loop: ``batch`` (mujoco.batch, the default) and ``refe
 batched path against plain MuJoCo. The engine names of the API pick them: ``exact`` is
 ``batch`` and ``reference`` is ``reference`` (``params.ENGINES``; ``sim/factory.py`` builds
 an engine from its name).
+
+Where the compiled core builds (server/learning/native; CMPDB_NATIVE=0 turns it off), the
+``batch`` backend runs the whole loop in C++ instead (sim/native_loop.py): the same
+arithmetic, no Python per step; the numpy loop stays its fallback and reference
+(tests/learning/test_native_core.py checks them against each other). A step log always
+takes the numpy loop: it records from Python at every step.
 """
 
 from __future__ import annotations
 
+import ctypes
 from collections.abc import Sequence
 
 import numpy as np
 from mujoco.batch import Batch
 
+from server.learning import native as native_core
 from server.learning.errors import InvalidInputError
 from server.learning.learning_signal import LearningGains
 from server.learning.rls import RecursiveRegression
+from server.learning.sim.native_loop import GroupArrays, NativeLoop, supports
 from server.learning.sim.plan import ExecutionPlan
 from server.learning.sim.plant import ImpedancePlant
 from server.learning.sim.record import ExecutionRecord
@@ -55,6 +64,10 @@ class PerStepEngine:
 
     ``step_log``: record every step's observation and command there (``sim/step_log.py``;
     off by default, and the loop's code is the same either way).
+
+    ``native``: the ``batch`` backend's loop in the compiled core (None: where it builds and
+    CMPDB_NATIVE is not 0; False: always numpy; True: the core, whatever CMPDB_NATIVE says,
+    or InvalidInputError).
     """
 
     def __init__(
@@ -67,6 +80,7 @@ class PerStepEngine:
         learn_in_contact: bool = True,
         anti_windup: bool = True,
         step_log: StepLog | None = None,
+        native: bool | None = None,
     ) -> None:
         if backend not in BACKENDS:
             raise InvalidInputError("backend", f"must be one of {BACKENDS}, got {backend!r}")
@@ -90,9 +104,24 @@ class PerStepEngine:
         self.anti_windup = bool(anti_windup)
         self.step_log = step_log
         self._steppers: dict[int, Stepper] = {}
+        self._native_loops: dict[int, NativeLoop] = {}
+        self._native: ctypes.CDLL | None = None
+        if native is not False:
+            can = backend == "batch" and step_log is None and supports(plant)
+            self._native = native_core.core(respect_switch=native is None) if can else None
+            if native and self._native is None:
+                raise InvalidInputError(
+                    "native", "the compiled loop is unavailable here (backend, step log, build)"
+                )
 
     def close(self) -> None:
         self._steppers.clear()
+        self._native_loops.clear()
+
+    @property
+    def runs_native(self) -> bool:
+        """True where the loop runs in the compiled core."""
+        return self._native is not None
 
     def __enter__(self) -> PerStepEngine:
         return self
@@ -160,48 +189,31 @@ class PerStepEngine:
             self._steppers[nsim] = stepper
         return self._steppers[nsim]
 
-    def _run_group(
-        self,
-        plans: list[ExecutionPlan],
-        regressions: list[RecursiveRegression],
-        learn: np.ndarray,
-    ) -> list[ExecutionRecord]:
-        B, L = len(plans), plans[0].n_steps
-        model, law, gains = self.plant.model, self.plant.law, self.learning
-        dt = self.plant.timestep_s
-        M, N = self.plant.n_joints, plans[0].n_basis
-        if any(plan.n_basis != N for plan in plans):
-            raise InvalidInputError("plans", "a batch shares one number of TP bases")
-        # Everything that does not depend on the state is laid out before the loop.
-        p_d = np.stack([plan.p_d_m for plan in plans], axis=1)  # (L, B, 3)
-        p_dot_d = np.stack([plan.p_dot_d_m_s for plan in plans], axis=1)
-        p_ddot_d = np.stack([plan.p_ddot_d_m_s2 for plan in plans], axis=1)
-        psi_n = np.stack([plan.psi_normalized for plan in plans], axis=1)[..., None]  # (L,B,N,1)
-        # Eq. 11 does not see the error: its covariance path, hence psi_i P_i(t+1) of eq. 10,
-        # is known for the whole execution (rls.py). Zero where a movement does not learn.
-        step_gain = np.zeros((L, B, 1, N))
-        for b in np.flatnonzero(learn):
-            step_gain[:, b, 0, :] = regressions[b].shared_iteration_gains(
-                plans[b].schedule(regressions[b].lam)
-            )
-        W = np.stack([regression.w for regression in regressions])  # (B, M, N), in place
-        signal = gains if learn.any() else None
+    def _native_loop(self, nsim: int) -> NativeLoop:
+        if nsim not in self._native_loops:
+            assert self._native is not None
+            self._native_loops[nsim] = NativeLoop(self._native, self.plant, nsim)
+        return self._native_loops[nsim]
+
+    def _numpy_loop(self, a: GroupArrays, signal: LearningGains | None) -> np.ndarray:
+        """The per-step loop in numpy (the fallback and reference of the compiled core):
+        fills ``a``'s records and updates ``a.W`` in place; returns the failed simulations."""
+        law, dt = self.plant.law, self.plant.timestep_s
+        L, B, _ = a.p_d_m.shape
+        p_d, p_dot_d, p_ddot_d, W = a.p_d_m, a.p_dot_d_m_s, a.p_ddot_d_m_s2, a.W
+        psi_n = a.psi_n[..., None]  # (L, B, N, 1)
+        step_gain = a.step_gain[:, :, None, :]  # (L, B, 1, N)
+        limit = a.tau_max_nm
+        limit_w = a.limit_w_nm[:, :, None]  # (B, M, 1)
+        q0 = a.q0_rad
+        p_rec, q_rec, tau_rec, force_rec = a.p_rec_m, a.q_rec_rad, a.tau_rec_nm, a.force_rec_n
         ki = law.gains.ki != 0.0
-        p_rec = np.empty((L, B, 3))
-        q_rec = np.empty((L, B, model.nq))
-        tau_rec = np.empty((L, B, M))
-        force_rec = np.zeros((L, B))
         touches = self.plant.contacts.any
-        home = self.plant.robot.home_qpos
-        q0 = np.stack([home if plan.q0_rad is None else plan.q0_rad for plan in plans])
         stepper = self._stepper(B)
         stepper.reset(q0)
         p_dot_prev = np.zeros((B, 3))
-        limit = law.tau_max_nm  # (M,) [N m]
-        # (B, M, 1): a learning movement's weights of joint j stay within its limit; a fixed
-        # TP (a check, batched with learning movements) is never touched.
-        limit_w = np.where(learn[:, None, None], limit[None, :, None], np.inf)
         free = np.ones(B, dtype=bool)  # no contact yet in this execution (learn_in_contact)
+        failed = np.zeros(B, dtype=bool)
         with np.errstate(all="ignore"):  # a diverging simulation is reported, not raised
             for k in range(L):
                 q, q_dot, p, J = stepper.observe()
@@ -218,6 +230,9 @@ class PerStepEngine:
                 tau, eps = law.command(J, e, e_dot, q, q_dot, tau_f, e_ddot, signal, q_rest_rad=q0)
                 p_rec[k], q_rec[k], tau_rec[k] = p, q, tau
                 stepper.apply(tau)
+                # MuJoCo resets a simulation that went bad and counts a warning, but a later
+                # reset can zero the count (MuJoCo 4.1): each step's failure is kept.
+                failed |= stepper.failed()
                 if touches:
                     force_rec[k] = stepper.contact_force_n()
                     if eps is not None and not self.learn_in_contact:  # the opt-in
@@ -231,8 +246,69 @@ class PerStepEngine:
                     W += eps[:, :, None] * step_gain[k]
                     if self.anti_windup:  # no weight past its motor's limit
                         np.clip(W, -limit_w, limit_w, out=W)
+        return failed
+
+    def _run_group(
+        self,
+        plans: list[ExecutionPlan],
+        regressions: list[RecursiveRegression],
+        learn: np.ndarray,
+    ) -> list[ExecutionRecord]:
+        B, L = len(plans), plans[0].n_steps
+        model, law, gains = self.plant.model, self.plant.law, self.learning
+        M, N = self.plant.n_joints, plans[0].n_basis
+        if any(plan.n_basis != N for plan in plans):
+            raise InvalidInputError("plans", "a batch shares one number of TP bases")
+        # Everything that does not depend on the state is laid out before the loop.
+        p_d = np.stack([plan.p_d_m for plan in plans], axis=1)  # (L, B, 3)
+        p_dot_d = np.stack([plan.p_dot_d_m_s for plan in plans], axis=1)
+        p_ddot_d = np.stack([plan.p_ddot_d_m_s2 for plan in plans], axis=1)
+        psi_n = np.stack([plan.psi_normalized for plan in plans], axis=1)  # (L, B, N)
+        # Eq. 11 does not see the error: its covariance path, hence psi_i P_i(t+1) of eq. 10,
+        # is known for the whole execution (rls.py). Zero where a movement does not learn.
+        step_gain = np.zeros((L, B, N))
+        for b in np.flatnonzero(learn):
+            step_gain[:, b, :] = regressions[b].shared_iteration_gains(
+                plans[b].schedule(regressions[b].lam)
+            )
+        W = np.stack([regression.w for regression in regressions])  # (B, M, N), in place
+        signal = gains if learn.any() else None
+        p_rec = np.empty((L, B, 3))
+        q_rec = np.empty((L, B, model.nq))
+        tau_rec = np.empty((L, B, M))
+        force_rec = np.zeros((L, B))
+        home = self.plant.robot.home_qpos
+        q0 = np.stack([home if plan.q0_rad is None else plan.q0_rad for plan in plans])
+        limit = law.tau_max_nm  # (M,) [N m]
+        # (B, M, 1): a learning movement's weights of joint j stay within its limit; a fixed
+        # TP (a check, batched with learning movements) is never touched.
+        limit_w = np.where(learn[:, None, None], limit[None, :, None], np.inf)
+        arrays = GroupArrays(
+            p_d_m=p_d,
+            p_dot_d_m_s=p_dot_d,
+            p_ddot_d_m_s2=p_ddot_d,
+            psi_n=psi_n,
+            step_gain=step_gain,
+            q0_rad=np.ascontiguousarray(q0, dtype=np.float64),
+            tau_max_nm=np.ascontiguousarray(limit, dtype=np.float64),
+            limit_w_nm=np.ascontiguousarray(limit_w.reshape(B, M)),
+            W=W,
+            p_rec_m=p_rec,
+            q_rec_rad=q_rec,
+            tau_rec_nm=tau_rec,
+            force_rec_n=force_rec,
+        )
+        if self._native is not None:
+            failed = self._native_loop(B).run(
+                arrays,
+                signal,
+                nthread=self.nthread,
+                anti_windup=self.anti_windup,
+                learn_in_contact=self.learn_in_contact,
+            )
+        else:
+            failed = self._numpy_loop(arrays, signal)
         tau_rec = law.saturate(tau_rec)
-        failed = stepper.failed()
         for b in np.flatnonzero(learn):
             regressions[b].w = W[b].copy()
         return [
