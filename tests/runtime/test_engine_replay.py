@@ -87,6 +87,8 @@ def test_the_same_at_saturated_motors(anti_windup: bool) -> None:
 
 def test_the_step_log_leaves_the_engine_as_it_was() -> None:
     # The log wraps the stepper once; the loop and its numbers are the same without it.
+    # A log always runs the numpy loop, so the run without one does too (native=False): the
+    # compiled loop agrees to rounding only (tests/learning/test_native_core.py).
     from server.learning.rls import RecursiveRegression
     from server.learning.sim.engine import PerStepEngine
     from server.learning.sim.plant import ImpedancePlant
@@ -98,7 +100,7 @@ def test_the_step_log_leaves_the_engine_as_it_was() -> None:
     records = []
     for log in (None, StepLog()):
         engine = PerStepEngine(
-            ImpedancePlant(robot, robot.gains["low"]), params.gains, step_log=log
+            ImpedancePlant(robot, robot.gains["low"]), params.gains, step_log=log, native=False
         )
         regression = RecursiveRegression(np.zeros((robot.dof, 30)), lam=params.lam)
         records.append(engine.run([plan], [regression], [True])[0])
