@@ -151,10 +151,11 @@ def test_saturated_motors_agree_with_and_without_anti_windup(coman, anti_windup)
         assert all(np.all(np.abs(w) <= limit) for w in runs[0][-1][1])
 
 
-def test_a_diverging_simulation_fails_on_both_loops(coman) -> None:
+def test_a_diverging_simulation_fails_on_both_loops(coman, tmp_path, monkeypatch) -> None:
     """Negative joint damping makes the model unstable: MuJoCo's bad-state warnings mark
     both executions failed (NaN positions) on both loops, although a later reset of the
     simulation zeroes the warning counters of one of them (why each step is checked)."""
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warnings to MUJOCO_LOG.TXT here
     plans = plans_for(coman, [reach_dmp(coman, o) for o in reach_offsets_m(8)[[0, 3]]])
     out = {}
     for native_loop in (True, False):
