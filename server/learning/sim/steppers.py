@@ -99,6 +99,13 @@ class BatchStepper:
         for i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
             levi_civita[i, j, k], levi_civita[i, k, j] = 1.0, -1.0
         self._levi_civita = levi_civita.transpose(1, 2, 0).reshape(9, 3)
+        # The bad-state counters as one live view: the engine asks after every step, and a
+        # count over it costs a tenth of the fancy-indexed sum (1 us against 11 us).
+        lo, hi = min(_BAD), max(_BAD) + 1
+        assert hi - lo == len(_BAD)
+        self._bad_counts = batch.warning[:, lo:hi, 0]
+        self._none_failed = np.zeros(batch.nsim, dtype=bool)
+        self._none_failed.setflags(write=False)
 
     def reset(self, q0_rad: FloatArray) -> None:
         # A reset computes no stage here: the postures are written to the state rows and
@@ -133,7 +140,9 @@ class BatchStepper:
         self.batch.forward(stage=_VEL)
 
     def failed(self) -> np.ndarray:
-        return np.asarray(self.batch.warning[:, _BAD, 0].sum(axis=1) > 0)
+        if not np.count_nonzero(self._bad_counts):
+            return self._none_failed
+        return np.asarray(self._bad_counts.sum(axis=1) > 0)
 
     def contact_force_n(self) -> FloatArray:
         return self._force
