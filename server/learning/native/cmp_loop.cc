@@ -12,6 +12,7 @@
 
 #include <mujoco/mujoco.h>
 
+#include <atomic>
 #include <cmath>
 #include <cstring>
 #include <thread>
@@ -220,8 +221,10 @@ void run_simulation(const CmpGroup& g, int b) {
   g.failed[b] = failed ? 1 : 0;
 }
 
-void run_range(const CmpGroup* g, int first, int last) {
-  for (int b = first; b < last; ++b) run_simulation(*g, b);
+// Hands out whole simulations until none is left: a thread that drew cheap ones takes more
+// (the reaches differ in cost: friction-loss constraints), so no thread idles at the end.
+void run_from_queue(const CmpGroup* g, std::atomic<int>* next) {
+  for (int b = (*next)++; b < g->nsim; b = (*next)++) run_simulation(*g, b);
 }
 
 }  // namespace
@@ -234,26 +237,13 @@ int cmp_group_size() { return static_cast<int>(sizeof(CmpGroup)); }
 // MuJoCo's version this was compiled against (mjVERSION_HEADER).
 int cmp_mujoco_version() { return mjVERSION_HEADER; }
 
-// Runs the group: simulations split over nthread threads (the caller's included).
+// Runs the group: simulations shared among nthread threads (the caller's included).
 void cmp_run_group(const CmpGroup* g) {
   const int nthread = g->nthread < 1 ? 1 : (g->nthread > g->nsim ? g->nsim : g->nthread);
-  if (nthread == 1) {
-    run_range(g, 0, g->nsim);
-    return;
-  }
+  std::atomic<int> next{0};
   std::vector<std::thread> workers;
-  const int per = g->nsim / nthread, extra = g->nsim % nthread;
-  int first = 0;
-  std::vector<std::pair<int, int>> ranges;
-  for (int t = 0; t < nthread; ++t) {
-    const int count = per + (t < extra ? 1 : 0);
-    ranges.emplace_back(first, first + count);
-    first += count;
-  }
-  for (int t = 1; t < nthread; ++t) {
-    workers.emplace_back(run_range, g, ranges[t].first, ranges[t].second);
-  }
-  run_range(g, ranges[0].first, ranges[0].second);
+  for (int t = 1; t < nthread; ++t) workers.emplace_back(run_from_queue, g, &next);
+  run_from_queue(g, &next);
   for (auto& w : workers) w.join();
 }
 

@@ -105,6 +105,7 @@ class PerStepEngine:
         self.step_log = step_log
         self._steppers: dict[int, Stepper] = {}
         self._native_loops: dict[int, NativeLoop] = {}
+        # why: no Python between steps, numpy kept as reference (docs/decisions/native-loop.md)
         self._native: ctypes.CDLL | None = None
         if native is not False:
             can = backend == "batch" and step_log is None and supports(plant)
