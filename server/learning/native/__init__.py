@@ -80,12 +80,21 @@ def build() -> Path:
     if not compiler:
         raise NativeUnavailableError("no C++ compiler (g++ / c++ / $CXX) on PATH")
     library = _library_file()
-    target = cache_dir() / f"cmp_loop-{_key(compiler, library)}.so"
-    if target.exists():
-        return target
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".cmp_loop-", suffix=".so", dir=target.parent)
-    os.close(fd)
+    name = f"cmp_loop-{_key(compiler, library)}.so"
+    # A read-only cache (a container's home): the temporary folder, per user, instead.
+    for folder in (cache_dir(), Path(tempfile.gettempdir()) / f"cmpdb-native-{os.getuid()}"):
+        target = folder / name
+        if target.exists():
+            return target
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=".cmp_loop-", suffix=".so", dir=folder)
+        except OSError:
+            continue
+        os.close(fd)
+        break
+    else:
+        raise NativeUnavailableError(f"no writable folder for the build ({cache_dir()}, /tmp)")
     command = [
         compiler,
         *FLAGS,
