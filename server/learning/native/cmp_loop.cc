@@ -47,6 +47,7 @@ struct CmpGroup {
   const double* tau_max_nm;  // (M,)
   const double* limit_w_nm;  // (B, M) anti-windup bound on a row of W (inf: fixed TP)
   const signed char* geom_side;  // (ngeom,) +1 robot, -1 environment, 0 other (contact.py)
+  const signed char* on_chain;   // (nv,) 1 where the joint moves the end effector's body
   double* W;                 // (B, M, N) in place
   double* p_rec_m;           // (L, B, 3)
   double* q_rec_rad;         // (L, B, nq)
@@ -99,6 +100,25 @@ double contact_force_n(const CmpGroup& g, const mjData* d) {
   return std::sqrt(total[0] * total[0] + total[1] * total[1] + total[2] * total[2]);
 }
 
+// J Shape (3, nv) of the point p for hinge joints: column j = axis_j x (p - anchor_j), zero
+// off the chain, from the kinematics mj_step1 left. The batch stepper's formula (steppers.py)
+// term for term, so both loops see the same J bit for bit; mj_jacSite agrees to rounding.
+void translational_jacobian(const CmpGroup& g, const mjData* d, const double* p, double* J) {
+  const int nv = g.model->nv;
+  for (int j = 0; j < nv; ++j) {
+    if (!g.on_chain[j]) {
+      J[j] = J[nv + j] = J[2 * nv + j] = 0.0;
+      continue;
+    }
+    const double* a = d->xaxis + 3 * j;
+    const double* anchor = d->xanchor + 3 * j;
+    const double r[3] = {p[0] - anchor[0], p[1] - anchor[1], p[2] - anchor[2]};
+    J[j] = a[1] * r[2] - a[2] * r[1];
+    J[nv + j] = a[2] * r[0] - a[0] * r[2];
+    J[2 * nv + j] = a[0] * r[1] - a[1] * r[0];
+  }
+}
+
 // MuJoCo found the simulation unstable (it then resets it silently): steppers.py's _BAD.
 bool bad_state(const mjData* d) {
   return d->warning[mjWARN_BADQACC].number + d->warning[mjWARN_BADQVEL].number +
@@ -129,10 +149,10 @@ void run_simulation(const CmpGroup& g, int b) {
     const size_t kb = static_cast<size_t>(k) * B + b;
     // Positions and velocities at the state of step k (mj_step's first half): q, q_dot, p, J.
     mj_step1(m, d);
-    mj_jacSite(m, d, J.data(), nullptr, g.site_ee);
     const double* q = d->qpos;
     const double* q_dot = d->qvel;
     const double* p = d->site_xpos + 3 * g.site_ee;
+    translational_jacobian(g, d, p, J.data());
     double p_dot[3], e[3], e_dot[3], force[3], signal[3];
     for (int i = 0; i < 3; ++i) {
       double s = 0.0;

@@ -51,6 +51,7 @@ class CmpGroup(ctypes.Structure):
         *((name, ctypes.c_double) for name in _DOUBLES),
         *((name, _P) for name in _INPUTS),
         ("geom_side", ctypes.POINTER(ctypes.c_byte)),
+        ("on_chain", ctypes.POINTER(ctypes.c_byte)),
         *((name, _P) for name in _OUTPUTS),
         ("failed", ctypes.POINTER(ctypes.c_int)),
     ]

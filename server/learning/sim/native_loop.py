@@ -18,6 +18,7 @@ from server.learning.impedance import PINV_DAMPING_M2
 from server.learning.learning_signal import LearningGains
 from server.learning.native.layout import CmpGroup
 from server.learning.sim.plant import ImpedancePlant
+from server.learning.sim.steppers import chain_joints
 
 
 @dataclass
@@ -64,6 +65,8 @@ class NativeLoop:
         self.datas = [mujoco.MjData(plant.model) for _ in range(nsim)]
         self._data_ptrs = (ctypes.c_void_p * nsim)(*(d._address for d in self.datas))
         self._side = np.ascontiguousarray(plant.contacts.side, dtype=np.int8)
+        # hinge joints only (supports): joint j is dof j
+        self._chain = chain_joints(plant.model, plant.ee_body_id).astype(np.int8)
         self._key = int(plant.model.key("home").id)
 
     def run(
@@ -117,6 +120,7 @@ class NativeLoop:
                 raise ValueError(f"{name}: the core needs a C-contiguous float64 array")
             setattr(group, name, _pointer(array, ctypes.c_double))
         group.geom_side = _pointer(self._side, ctypes.c_byte)
+        group.on_chain = _pointer(self._chain, ctypes.c_byte)
         group.failed = _pointer(failed, ctypes.c_int)
         self.lib.cmp_run_group(ctypes.byref(group))
         return failed.astype(bool)
