@@ -38,11 +38,12 @@ struct CmpGroup {
   double kp_n_per_m, kd_ns_per_m, kn_nms_per_rad, ki, kq_nm_per_rad;
   double alpha_t, beta_t;   // eq. 13
   double pinv_damping_m2;
-  const double* p_d_m;       // (L, B, 3)
-  const double* p_dot_d_m_s;  // (L, B, 3)
-  const double* p_ddot_d_m_s2;  // (L, B, 3)
-  const double* psi_n;       // (L, B, N) normalized bases, eq. 8
-  const double* step_gain;   // (L, B, N) psi P(k+1) of eq. 10 (zero where b does not learn)
+  // Per simulation b, one array each (the plan's own, no copy into a batch layout):
+  const double* const* p_d_m;          // [b] (L, 3)
+  const double* const* p_dot_d_m_s;    // [b] (L, 3)
+  const double* const* p_ddot_d_m_s2;  // [b] (L, 3)
+  const double* const* psi_n;          // [b] (L, N) normalized bases, eq. 8
+  const double* const* step_gain;      // [b] (L, N) psi P(k+1) of eq. 10 (zero: no learning)
   const double* q0_rad;      // (B, nq) start postures (also the posture spring's q_0)
   const double* tau_max_nm;  // (M,)
   const double* limit_w_nm;  // (B, M) anti-windup bound on a row of W (inf: fixed TP)
@@ -51,10 +52,17 @@ struct CmpGroup {
   double* W;                 // (B, M, N) in place
   double* p_rec_m;           // (L, B, 3)
   double* q_rec_rad;         // (L, B, nq)
-  double* tau_rec_nm;        // (L, B, M), unsaturated command
+  double* tau_rec_nm;        // (L, B, M), the command saturated: what the motors apply
   double* force_rec_n;       // (L, B)
   int* failed;               // (B,)
 };
+
+// x within +-limit, NaN left NaN (np.clip's result).
+inline double clip(double x, double limit) {
+  if (x < -limit) return -limit;
+  if (x > limit) return limit;
+  return x;
+}
 
 // y = A^-1 b for a 3x3 A by Gaussian elimination with partial pivoting (LAPACK gesv's
 // method, as numpy.linalg.solve uses): A and b are overwritten.
@@ -140,6 +148,9 @@ void run_simulation(const CmpGroup& g, int b) {
   std::vector<double> J(3 * nv), tau_f(M), tau(M), eps(M), tau_0(nv);
   double* Wb = g.W + static_cast<size_t>(b) * M * N;
   const double* limit_w = g.limit_w_nm + b * M;
+  const double* p_d = g.p_d_m[b];
+  const double* p_dot_d = g.p_dot_d_m_s[b];
+  const double* p_ddot_d = g.p_ddot_d_m_s2[b];
   double p_dot_prev[3] = {0.0, 0.0, 0.0};
   bool free_of_contact = true;
   bool failed = false;
@@ -158,19 +169,19 @@ void run_simulation(const CmpGroup& g, int b) {
       double s = 0.0;
       for (int j = 0; j < nv; ++j) s += J[i * nv + j] * q_dot[j];
       p_dot[i] = s;
-      e[i] = g.p_d_m[3 * kb + i] - p[i];
-      e_dot[i] = g.p_dot_d_m_s[3 * kb + i] - p_dot[i];
+      e[i] = p_d[3 * k + i] - p[i];
+      e_dot[i] = p_dot_d[3 * k + i] - p_dot[i];
       force[i] = g.kp_n_per_m * e[i] + g.kd_ns_per_m * e_dot[i];  // eq. 7's task force
       signal[i] = g.alpha_t * e[i] + g.beta_t * e_dot[i];         // eq. 13's
     }
     if (g.ki != 0.0) {  // the acceleration of step k is not known before its torque
       for (int i = 0; i < 3; ++i) {
-        const double e_ddot = g.p_ddot_d_m_s2[3 * kb + i] - (p_dot[i] - p_dot_prev[i]) / g.dt_s;
+        const double e_ddot = p_ddot_d[3 * k + i] - (p_dot[i] - p_dot_prev[i]) / g.dt_s;
         force[i] = force[i] + g.ki * e_ddot;
         p_dot_prev[i] = p_dot[i];
       }
     }
-    const double* psi = g.psi_n + kb * N;
+    const double* psi = g.psi_n[b] + static_cast<size_t>(k) * N;
     for (int j = 0; j < M; ++j) {  // eq. 8 with w(k), then J^T f of both forces
       double s = 0.0;
       for (int n = 0; n < N; ++n) s += Wb[j * N + n] * psi[n];
@@ -201,7 +212,8 @@ void run_simulation(const CmpGroup& g, int b) {
     }
     std::memcpy(g.p_rec_m + 3 * kb, p, sizeof(double) * 3);
     std::memcpy(g.q_rec_rad + kb * nv, q, sizeof(double) * nv);
-    std::memcpy(g.tau_rec_nm + kb * M, tau.data(), sizeof(double) * M);
+    double* tau_applied = g.tau_rec_nm + kb * M;
+    for (int j = 0; j < M; ++j) tau_applied[j] = clip(tau[j], g.tau_max_nm[j]);  // as np.clip
     // The motors clamp ctrl to +-tau_max (ctrlrange, checked by the engine): the unclipped
     // command goes in, as in the numpy path. MuJoCo zeroes a non-finite ctrl (mjWARN_BADCTRL).
     std::memcpy(d->ctrl, tau.data(), sizeof(double) * M);
@@ -219,22 +231,15 @@ void run_simulation(const CmpGroup& g, int b) {
       }
     }
     if (!g.learning) continue;
-    const double* gain = g.step_gain + kb * N;
+    const double* gain = g.step_gain[b] + static_cast<size_t>(k) * N;
     for (int j = 0; j < M; ++j) {  // eq. 10: w(k+1) = w(k) + psi P(k+1) eps(k)
       double e_j = eps[j];
       // Anti-windup: none of the push a saturated motor cannot give.
       if (g.anti_windup && std::fabs(tau[j]) > g.tau_max_nm[j] && e_j * tau[j] > 0.0) e_j = 0.0;
       double* row = Wb + j * N;
       for (int n = 0; n < N; ++n) row[n] += e_j * gain[n];
-      if (g.anti_windup) {  // no weight past its motor's limit (NaN stays NaN, as np.clip)
-        const double lim = limit_w[j];
-        for (int n = 0; n < N; ++n) {
-          if (row[n] < -lim) {
-            row[n] = -lim;
-          } else if (row[n] > lim) {
-            row[n] = lim;
-          }
-        }
+      if (g.anti_windup) {  // no weight past its motor's limit
+        for (int n = 0; n < N; ++n) row[n] = clip(row[n], limit_w[j]);
       }
     }
   }

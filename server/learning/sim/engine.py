@@ -43,6 +43,11 @@ from server.learning.tp import TorquePrimitive
 BACKENDS = ("batch", "reference")
 
 
+def _own(array: np.ndarray) -> np.ndarray:
+    """``array`` as C-contiguous float64: no copy for a plan's own arrays (the core's need)."""
+    return np.ascontiguousarray(array, dtype=np.float64)
+
+
 class PerStepEngine:
     """Runs B executions per call, step by step, on either backend (the ``exact`` and the
     ``reference`` engine). A context manager (owns MuJoCo batches).
@@ -200,10 +205,13 @@ class PerStepEngine:
         """The per-step loop in numpy (the fallback and reference of the compiled core):
         fills ``a``'s records and updates ``a.W`` in place; returns the failed simulations."""
         law, dt = self.plant.law, self.plant.timestep_s
-        L, B, _ = a.p_d_m.shape
-        p_d, p_dot_d, p_ddot_d, W = a.p_d_m, a.p_dot_d_m_s, a.p_ddot_d_m_s2, a.W
-        psi_n = a.psi_n[..., None]  # (L, B, N, 1)
-        step_gain = a.step_gain[:, :, None, :]  # (L, B, 1, N)
+        B, L = len(a.p_d_m), a.p_d_m[0].shape[0]
+        p_d = np.stack(a.p_d_m, axis=1)  # (L, B, 3)
+        p_dot_d = np.stack(a.p_dot_d_m_s, axis=1)
+        p_ddot_d = np.stack(a.p_ddot_d_m_s2, axis=1)
+        psi_n = np.stack(a.psi_n, axis=1)[..., None]  # (L, B, N, 1)
+        step_gain = np.stack(a.step_gain, axis=1)[:, :, None, :]  # (L, B, 1, N)
+        W = a.W
         limit = a.tau_max_nm
         limit_w = a.limit_w_nm[:, :, None]  # (B, M, 1)
         q0 = a.q0_rad
@@ -261,17 +269,13 @@ class PerStepEngine:
         if any(plan.n_basis != N for plan in plans):
             raise InvalidInputError("plans", "a batch shares one number of TP bases")
         # Everything that does not depend on the state is laid out before the loop.
-        p_d = np.stack([plan.p_d_m for plan in plans], axis=1)  # (L, B, 3)
-        p_dot_d = np.stack([plan.p_dot_d_m_s for plan in plans], axis=1)
-        p_ddot_d = np.stack([plan.p_ddot_d_m_s2 for plan in plans], axis=1)
-        psi_n = np.stack([plan.psi_normalized for plan in plans], axis=1)  # (L, B, N)
         # Eq. 11 does not see the error: its covariance path, hence psi_i P_i(t+1) of eq. 10,
         # is known for the whole execution (rls.py). Zero where a movement does not learn.
-        step_gain = np.zeros((L, B, N))
-        for b in np.flatnonzero(learn):
-            step_gain[:, b, :] = regressions[b].shared_iteration_gains(
-                plans[b].schedule(regressions[b].lam)
-            )
+        no_gain = np.zeros((L, N))
+        step_gain = [
+            _own(r.shared_iteration_gains(plan.schedule(r.lam))) if learning else no_gain
+            for plan, r, learning in zip(plans, regressions, learn, strict=True)
+        ]
         W = np.stack([regression.w for regression in regressions])  # (B, M, N), in place
         signal = gains if learn.any() else None
         p_rec = np.empty((L, B, 3))
@@ -285,10 +289,10 @@ class PerStepEngine:
         # TP (a check, batched with learning movements) is never touched.
         limit_w = np.where(learn[:, None, None], limit[None, :, None], np.inf)
         arrays = GroupArrays(
-            p_d_m=p_d,
-            p_dot_d_m_s=p_dot_d,
-            p_ddot_d_m_s2=p_ddot_d,
-            psi_n=psi_n,
+            p_d_m=[_own(plan.p_d_m) for plan in plans],
+            p_dot_d_m_s=[_own(plan.p_dot_d_m_s) for plan in plans],
+            p_ddot_d_m_s2=[_own(plan.p_ddot_d_m_s2) for plan in plans],
+            psi_n=[_own(plan.psi_normalized) for plan in plans],
             step_gain=step_gain,
             q0_rad=np.ascontiguousarray(q0, dtype=np.float64),
             tau_max_nm=np.ascontiguousarray(limit, dtype=np.float64),
@@ -309,7 +313,7 @@ class PerStepEngine:
             )
         else:
             failed = self._numpy_loop(arrays, signal)
-        tau_rec = law.saturate(tau_rec)
+            tau_rec = law.saturate(tau_rec)  # the core records it saturated
         for b in np.flatnonzero(learn):
             regressions[b].w = W[b].copy()
         return [

@@ -23,21 +23,23 @@ from server.learning.sim.steppers import chain_joints
 
 @dataclass
 class GroupArrays:
-    """What the loop reads (plans, gains, limits) and writes (records, W) for one group,
-    in the engine's (L, B, ...) layout; the core needs them C-contiguous float64."""
+    """What the loop reads (plans, gains, limits) and writes (records, W) for one group.
 
-    p_d_m: np.ndarray  # (L, B, 3)
-    p_dot_d_m_s: np.ndarray
-    p_ddot_d_m_s2: np.ndarray
-    psi_n: np.ndarray  # (L, B, N)
-    step_gain: np.ndarray  # (L, B, N)
+    The plans' arrays one per simulation (the numpy loop stacks them, the core reads each
+    in place); the rest in the engine's (L, B, ...) layout. All C-contiguous float64."""
+
+    p_d_m: list[np.ndarray]  # [b] (L, 3)
+    p_dot_d_m_s: list[np.ndarray]
+    p_ddot_d_m_s2: list[np.ndarray]
+    psi_n: list[np.ndarray]  # [b] (L, N)
+    step_gain: list[np.ndarray]  # [b] (L, N), zero where b does not learn
     q0_rad: np.ndarray  # (B, nq)
     tau_max_nm: np.ndarray  # (M,)
     limit_w_nm: np.ndarray  # (B, M)
     W: np.ndarray  # (B, M, N), updated in place
     p_rec_m: np.ndarray  # (L, B, 3)
     q_rec_rad: np.ndarray  # (L, B, nq)
-    tau_rec_nm: np.ndarray  # (L, B, M)
+    tau_rec_nm: np.ndarray  # (L, B, M): the command (the core writes it saturated)
     force_rec_n: np.ndarray  # (L, B)
 
 
@@ -52,8 +54,10 @@ def supports(plant: ImpedancePlant) -> bool:
     )
 
 
-def _pointer(array: np.ndarray, kind: type[ctypes._SimpleCData]) -> ctypes._Pointer:
-    return array.ctypes.data_as(ctypes.POINTER(kind))
+def _address(name: str, array: np.ndarray) -> int:
+    if array.dtype != np.float64 or not array.flags.c_contiguous:
+        raise ValueError(f"{name}: the core needs a C-contiguous float64 array")
+    return int(array.ctypes.data)
 
 
 class NativeLoop:
@@ -81,11 +85,11 @@ class NativeLoop:
         """Runs every step of the group; returns Shape (B,) bool: the failed simulations."""
         plant, law = self.plant, self.plant.law
         g = law.gains
-        L, B, _ = arrays.p_d_m.shape
+        B, (L, _) = len(arrays.p_d_m), arrays.p_d_m[0].shape
         failed = np.zeros(B, dtype=np.intc)
         group = CmpGroup()
         group.model = plant.model._address
-        group.datas = self._data_ptrs
+        group.datas = ctypes.addressof(self._data_ptrs)
         ints = {
             "nsim": B,
             "n_steps": L,
@@ -115,12 +119,14 @@ class NativeLoop:
         for name, value in doubles.items():
             setattr(group, name, float(value))
         for name in CmpGroup.ARRAYS:
-            array = getattr(arrays, name)
-            if array.dtype != np.float64 or not array.flags.c_contiguous:
-                raise ValueError(f"{name}: the core needs a C-contiguous float64 array")
-            setattr(group, name, _pointer(array, ctypes.c_double))
-        group.geom_side = _pointer(self._side, ctypes.c_byte)
-        group.on_chain = _pointer(self._chain, ctypes.c_byte)
-        group.failed = _pointer(failed, ctypes.c_int)
+            setattr(group, name, _address(name, getattr(arrays, name)))
+        rows = []  # the address arrays, alive until the call returns
+        for name in CmpGroup.PER_SIM:
+            row = (ctypes.c_void_p * B)(*(_address(name, a) for a in getattr(arrays, name)))
+            rows.append(row)
+            setattr(group, name, ctypes.addressof(row))
+        group.geom_side = self._side.ctypes.data
+        group.on_chain = self._chain.ctypes.data
+        group.failed = failed.ctypes.data
         self.lib.cmp_run_group(ctypes.byref(group))
         return failed.astype(bool)
