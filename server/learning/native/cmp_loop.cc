@@ -50,10 +50,12 @@ struct CmpGroup {
   const signed char* geom_side;  // (ngeom,) +1 robot, -1 environment, 0 other (contact.py)
   const signed char* on_chain;   // (nv,) 1 where the joint moves the end effector's body
   double* W;                 // (B, M, N) in place
-  double* p_rec_m;           // (L, B, 3)
-  double* q_rec_rad;         // (L, B, nq)
-  double* tau_rec_nm;        // (L, B, M), the command saturated: what the motors apply
-  double* force_rec_n;       // (L, B)
+  // Records per simulation, (B, L, ...): threads on neighbouring simulations write to
+  // different cache lines (in (L, B, ...) they shared one at every step).
+  double* p_rec_m;           // (B, L, 3)
+  double* q_rec_rad;         // (B, L, nq)
+  double* tau_rec_nm;        // (B, L, M), the command saturated: what the motors apply
+  double* force_rec_n;       // (B, L)
   int* failed;               // (B,)
 };
 
@@ -138,7 +140,7 @@ bool bad_state(const mjData* d) {
 void run_simulation(const CmpGroup& g, int b) {
   const mjModel* m = g.model;
   mjData* d = g.datas[b];
-  const int B = g.nsim, M = g.n_joints, N = g.n_basis, nv = m->nv;
+  const int M = g.n_joints, N = g.n_basis, nv = m->nv;
   const double* q0 = g.q0_rad + b * nv;
   mj_resetDataKeyframe(m, d, g.key_home);
   std::memcpy(d->qpos, q0, sizeof(double) * nv);
@@ -157,7 +159,7 @@ void run_simulation(const CmpGroup& g, int b) {
   const bool nullspace = g.kn_nms_per_rad != 0.0 || g.kq_nm_per_rad != 0.0;
 
   for (int k = 0; k < g.n_steps; ++k) {
-    const size_t kb = static_cast<size_t>(k) * B + b;
+    const size_t bk = static_cast<size_t>(b) * g.n_steps + k;  // records: (B, L, ...)
     // Positions and velocities at the state of step k (mj_step's first half): q, q_dot, p, J.
     mj_step1(m, d);
     const double* q = d->qpos;
@@ -210,9 +212,9 @@ void run_simulation(const CmpGroup& g, int b) {
         tau[j] = tau[j] + (tau_0[j] - (J[j] * y[0] + J[nv + j] * y[1] + J[2 * nv + j] * y[2]));
       }
     }
-    std::memcpy(g.p_rec_m + 3 * kb, p, sizeof(double) * 3);
-    std::memcpy(g.q_rec_rad + kb * nv, q, sizeof(double) * nv);
-    double* tau_applied = g.tau_rec_nm + kb * M;
+    std::memcpy(g.p_rec_m + 3 * bk, p, sizeof(double) * 3);
+    std::memcpy(g.q_rec_rad + bk * nv, q, sizeof(double) * nv);
+    double* tau_applied = g.tau_rec_nm + bk * M;
     for (int j = 0; j < M; ++j) tau_applied[j] = clip(tau[j], g.tau_max_nm[j]);  // as np.clip
     // The motors clamp ctrl to +-tau_max (ctrlrange, checked by the engine): the unclipped
     // command goes in, as in the numpy path. MuJoCo zeroes a non-finite ctrl (mjWARN_BADCTRL).
@@ -223,7 +225,7 @@ void run_simulation(const CmpGroup& g, int b) {
     failed = failed || bad_state(d);
     if (g.touches) {  // mj_step2 leaves the contacts and constraint forces of this step
       const double f = contact_force_n(g, d);
-      g.force_rec_n[kb] = f;
+      g.force_rec_n[bk] = f;
       if (g.learning && !g.learn_in_contact) {  // the opt-in: no learning after contact
         free_of_contact = free_of_contact && f == 0.0;
         const double keep = free_of_contact ? 1.0 : 0.0;

@@ -215,7 +215,9 @@ class PerStepEngine:
         limit = a.tau_max_nm
         limit_w = a.limit_w_nm[:, :, None]  # (B, M, 1)
         q0 = a.q0_rad
-        p_rec, q_rec, tau_rec, force_rec = a.p_rec_m, a.q_rec_rad, a.tau_rec_nm, a.force_rec_n
+        # The records are stored (B, L, ...); written here through (L, B, ...) views.
+        p_rec, q_rec = a.p_rec_m.transpose(1, 0, 2), a.q_rec_rad.transpose(1, 0, 2)
+        tau_rec, force_rec = a.tau_rec_nm.transpose(1, 0, 2), a.force_rec_n.T
         ki = law.gains.ki != 0.0
         touches = self.plant.contacts.any
         stepper = self._stepper(B)
@@ -278,10 +280,10 @@ class PerStepEngine:
         ]
         W = np.stack([regression.w for regression in regressions])  # (B, M, N), in place
         signal = gains if learn.any() else None
-        p_rec = np.empty((L, B, 3))
-        q_rec = np.empty((L, B, model.nq))
-        tau_rec = np.empty((L, B, M))
-        force_rec = np.zeros((L, B))
+        p_rec = np.empty((B, L, 3))  # one simulation's record contiguous (the core's threads)
+        q_rec = np.empty((B, L, model.nq))
+        tau_rec = np.empty((B, L, M))
+        force_rec = np.zeros((B, L))
         home = self.plant.robot.home_qpos
         q0 = np.stack([home if plan.q0_rad is None else plan.q0_rad for plan in plans])
         limit = law.tau_max_nm  # (M,) [N m]
@@ -320,11 +322,11 @@ class PerStepEngine:
             ExecutionRecord(
                 times_s=plan.times_s,
                 p_d_m=plan.p_d_m,
-                p_m=p_rec[:, b] if not failed[b] else np.full((L, 3), np.nan),
-                qpos=q_rec[:, b],
-                tau_total_nm=tau_rec[:, b],
+                p_m=p_rec[b] if not failed[b] else np.full((L, 3), np.nan),
+                qpos=q_rec[b],
+                tau_total_nm=tau_rec[b],
                 w_end=W[b].copy(),
-                contact_force_n=force_rec[:, b].copy(),
+                contact_force_n=force_rec[b].copy(),
             )
             for b, plan in enumerate(plans)
         ]

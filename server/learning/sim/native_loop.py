@@ -26,7 +26,7 @@ class GroupArrays:
     """What the loop reads (plans, gains, limits) and writes (records, W) for one group.
 
     The plans' arrays one per simulation (the numpy loop stacks them, the core reads each
-    in place); the rest in the engine's (L, B, ...) layout. All C-contiguous float64."""
+    in place); the records (B, L, ...), one simulation's contiguous. All C-contiguous float64."""
 
     p_d_m: list[np.ndarray]  # [b] (L, 3)
     p_dot_d_m_s: list[np.ndarray]
@@ -37,10 +37,10 @@ class GroupArrays:
     tau_max_nm: np.ndarray  # (M,)
     limit_w_nm: np.ndarray  # (B, M)
     W: np.ndarray  # (B, M, N), updated in place
-    p_rec_m: np.ndarray  # (L, B, 3)
-    q_rec_rad: np.ndarray  # (L, B, nq)
-    tau_rec_nm: np.ndarray  # (L, B, M): the command (the core writes it saturated)
-    force_rec_n: np.ndarray  # (L, B)
+    p_rec_m: np.ndarray  # (B, L, 3)
+    q_rec_rad: np.ndarray  # (B, L, nq)
+    tau_rec_nm: np.ndarray  # (B, L, M): the command (the core writes it saturated)
+    force_rec_n: np.ndarray  # (B, L)
 
 
 def supports(plant: ImpedancePlant) -> bool:
