@@ -2,8 +2,9 @@
 
 Both run the exact engine's loop (eq. 7, eq. 8, eq. 10 with eq. 11's gains, eq. 13) on the
 ``batch`` backend; over learning runs of several executions they must agree to 1e-9 in the
-weights W [N m], the positions [m] and postures [rad] (measured: ~1e-13), so the core is the
-numpy path up to rounding, not an approximation of it.
+weights W [N m], the positions [m] and postures [rad] (measured: 1e-13 to 2e-12 N m in W;
+1e-10 with K_i, whose e_ddot divides by dt), so the core is the numpy path up to rounding,
+not an approximation of it (docs/decisions/native-loop.md).
 """
 
 from __future__ import annotations
