@@ -233,7 +233,9 @@ def test_the_core_is_built_once_per_source_and_a_failed_build_warns_once(
     with caplog.at_level("WARNING", logger="server.learning.native"):
         assert native.core() is None
         assert native.core() is None
-    assert len(caplog.records) == 1 and "runs numpy" in caplog.records[0].getMessage()
+    # Only this module's records: a service another test left running may log meanwhile.
+    ours = [r for r in caplog.records if r.name == "server.learning.native"]
+    assert len(ours) == 1 and "runs numpy" in ours[0].getMessage()
     assert not PerStepEngine(
         ImpedancePlant(load_robot("coman_arm"), load_robot("coman_arm").gains["low"]),
         learning_gains(load_robot("coman_arm")),
