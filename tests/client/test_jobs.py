@@ -121,6 +121,7 @@ def test_events_resume_after_a_dropped_connection_and_wait(service: Service) -> 
 def test_cancel_and_the_conflicts_of_finished_jobs(service: Service, learned: int) -> None:
     with service.client() as client:
         slow = {"type": "learn", "cmp_id": learned, "init": "current", "e_c": 1e-9}
+        slow["engine"] = "reference"  # seconds per job: it is still running when cancelled
         job_id = client.create_job({**slow, "max_iterations": 40}).id
         assert client.cancel_job(job_id).status in ("cancelled", "queued", "running")
         job = client.wait(job_id, timeout_s=30, poll_s=0.1)
@@ -175,7 +176,10 @@ def test_async_events_and_wait(service: Service, learned: int) -> None:
 
 def test_wait_times_out(service: Service, learned: int) -> None:
     with service.client() as client:
-        job_id = client.create_job({"type": "learn", "cmp_id": learned, "e_c": 1e-9}).id
+        # The numpy reference engine, 40 executions: seconds, where the compiled exact loop
+        # could end 15 executions before the 0.2 s wait did.
+        slow = {"e_c": 1e-9, "max_iterations": 40, "engine": "reference"}
+        job_id = client.create_job({"type": "learn", "cmp_id": learned, **slow}).id
         try:
             with pytest.raises(TimeoutError, match=f"job {job_id} is still"):
                 client.wait(job_id, timeout_s=0.2, poll_s=0.05)

@@ -28,7 +28,8 @@ from tests.jobs.processes import alive, descendants, job_row, kill_tree, poll, s
 #: is still early when it is killed after 2 executions.
 ANGLES = 2.0 * np.pi * np.arange(4) / 4
 QUERIES = [[0.1 * np.cos(a), 0.1 * np.sin(a), 1.5, 0.0] for a in ANGLES]
-EXPAND = {"type": "expand", "robot": "coman_arm", "queries": QUERIES}
+#: The numpy reference engine: the compiled exact loop could finish the job between two polls.
+EXPAND = {"type": "expand", "robot": "coman_arm", "queries": QUERIES, "engine": "reference"}
 #: A dead worker's job is interrupted within this [s]: the supervisor wakes on the process's
 #: end at once (measured 0.01-0.05 s); the rest is margin for 2 loaded cores.
 INTERRUPT_LIMIT_S = 5.0

@@ -37,6 +37,8 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 ANGLES = 2.0 * np.pi * np.arange(8) / 8
 QUERIES = [[0.1 * np.cos(a), 0.1 * np.sin(a), 3.0, 0.0] for a in ANGLES]
 TAKEOVER_LIMIT_S = 60.0
+#: The numpy reference engine: the compiled exact loop could end the job before the kill.
+SLOW = {"engine": "reference"}
 
 pytestmark = [pytest.mark.slow, pytest.mark.failover]
 
@@ -105,7 +107,7 @@ def test_team_mode_takes_over_the_job_of_a_killed_worker(fresh_db_url, tmp_path)
         first = _worker(url, tmp_path / "a.log")
         second = None
         try:
-            body = {"type": "expand", "robot": "coman_arm", "queries": QUERIES}
+            body = {"type": "expand", "robot": "coman_arm", "queries": QUERIES, **SLOW}
             job_id = client.post("/api/v1/jobs", json=body).json()["id"]
 
             def executions() -> int:
@@ -157,7 +159,7 @@ def test_embedded_mode_resumes_a_job_after_kill_9(tmp_path) -> None:
 
     server = serve("serve1.log")
     try:
-        body = {"type": "expand", "robot": "coman_arm", "queries": QUERIES}
+        body = {"type": "expand", "robot": "coman_arm", "queries": QUERIES, **SLOW}
         job_id = httpx.post(f"{base}/jobs", json=body).json()["id"]
         _poll(
             lambda: httpx.get(f"{base}/jobs/{job_id}").json()["iterations_done"] >= 3,
