@@ -17,6 +17,7 @@ from server.cli.remote.options import (
     ECOpt,
     FreeSpaceOpt,
     JsonOpt,
+    MaxIterationsOpt,
     UrlOpt,
     WatchOpt,
 )
@@ -51,10 +52,7 @@ def learn(
         typer.Option(min=1e-6, help="Local: e_c as a mean error (mm), > 0 (default 1)."),
     ] = None,
     engine: Annotated[str | None, typer.Option(help="exact (default) or reference.")] = None,
-    max_iterations: Annotated[
-        int | None,
-        typer.Option(min=1, max=100, help="Executions at most, the checks included (default 15)."),
-    ] = None,
+    max_iterations: MaxIterationsOpt = None,
     url: UrlOpt = None,
     api_key: ApiKeyOpt = None,
     as_json: JsonOpt = False,

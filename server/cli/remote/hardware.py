@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 
 from server.cli.remote.jobs import submit
-from server.cli.remote.options import ApiKeyOpt, ECOpt, JsonOpt, UrlOpt
+from server.cli.remote.options import ApiKeyOpt, ECOpt, JsonOpt, MaxIterationsOpt, UrlOpt
 
 
 # Enums, not free strings: typer refuses a misspelt value before anything is sent, naming
@@ -37,10 +37,7 @@ def create_hardware(
         ),
     ] = Mode.on_robot,
     e_c: ECOpt = None,
-    max_iterations: Annotated[
-        int | None,
-        typer.Option(min=1, max=100, help="Executions at most, the checks included (default 15)."),
-    ] = None,
+    max_iterations: MaxIterationsOpt = None,
     url: UrlOpt = None,
     api_key: ApiKeyOpt = None,
     as_json: JsonOpt = False,

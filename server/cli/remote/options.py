@@ -25,6 +25,10 @@ QueriesOpt = Annotated[
 ECOpt = Annotated[
     float | None, typer.Option("--e-c", help="e_c of eq. 14: threshold on e_p, summed error (m).")
 ]
+MaxIterationsOpt = Annotated[
+    int | None,
+    typer.Option(min=1, max=100, help="Executions at most, the checks included (default 15)."),
+]
 WatchOpt = Annotated[
     bool, typer.Option("--watch", help="Follow the job live until it ends (see `jobs watch`).")
 ]
