@@ -230,6 +230,26 @@ def learn_into_provider(
     return result
 
 
+def hardware_log(
+    spec: dict, claim: str, p_d_m: NDArray[np.float64], error_m: float, w_end, **extra
+) -> dict:
+    """The body of ``POST /jobs/{id}/executions`` for an execution ``spec`` (the reply of
+    ``executions/next``): the robot at ``p_d_m`` Shape (L, 3) + ``error_m`` along x at every
+    step, e_p of eq. 14 from those, ``w_end`` as the TP at its end; ``extra`` adds fields."""
+    L = spec["n_steps"]
+    p = p_d_m + np.array([error_m, 0.0, 0.0])
+    return {
+        "claim": claim,
+        "sequence": spec["sequence"],
+        "times_s": (np.arange(L) * spec["dt_s"]).tolist(),
+        "p_m": p.tolist(),
+        "p_d_m": p_d_m.tolist(),
+        "e_p": float(np.linalg.norm(p_d_m - p, axis=1).sum()),
+        "w_end": w_end,
+        **extra,
+    }
+
+
 def cheap_key_hasher():
     """argon2 with its cheapest parameters (1 pass, 1 MiB: a verify well under 1 ms, against
     ~0.14 s), for tests that make and check many keys; tests/api/test_auth.py checks the

@@ -16,7 +16,7 @@ from fastapi.testclient import TestClient
 from db.engine import Database
 from db.repository.jobs import count_iterations
 from server.services.hardware import interrupt_silent
-from tests.utils import cmp_create_body
+from tests.utils import cmp_create_body, hardware_log
 
 JOBS = "/api/v1/jobs"
 
@@ -43,19 +43,9 @@ def _next(api: TestClient, job_id: int, claim: str) -> dict[str, Any]:
 
 def _log(spec: dict[str, Any], claim: str, error_m: float, **extra: Any) -> dict[str, Any]:
     """A log of ``spec``'s L steps whose every step is ``error_m`` off p_d (along x)."""
-    L = spec["n_steps"]
-    p_d = np.tile([0.3, 0.0, 0.2], (L, 1))
-    p = p_d + np.array([error_m, 0.0, 0.0])
-    return {
-        "claim": claim,
-        "sequence": spec["sequence"],
-        "times_s": (np.arange(L) * spec["dt_s"]).tolist(),
-        "p_m": p.tolist(),
-        "p_d_m": p_d.tolist(),
-        "e_p": float(np.linalg.norm(p_d - p, axis=1).sum()),
-        "w_end": (np.asarray(spec["w"]) + 0.5).tolist(),
-        **extra,
-    }
+    p_d = np.tile([0.3, 0.0, 0.2], (spec["n_steps"], 1))
+    w_end = (np.asarray(spec["w"]) + 0.5).tolist()
+    return hardware_log(spec, claim, p_d, error_m, w_end, **extra)
 
 
 def _post(api: TestClient, job_id: int, body: dict[str, Any]) -> Any:

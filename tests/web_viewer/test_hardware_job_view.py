@@ -20,7 +20,7 @@ from fastapi.testclient import TestClient
 from db.engine import Database
 from server.api.main import create_app
 from server.settings import Settings
-from tests.utils import cmp_create_body, free_port
+from tests.utils import cmp_create_body, free_port, hardware_log
 from web_viewer import LiveView
 from web_viewer.database import DatabaseViewerProvider
 
@@ -45,18 +45,8 @@ def _log(spec: dict[str, Any], claim: str, ramp_rad: float) -> dict[str, Any]:
     L, dof = spec["n_steps"], len(spec["start_qpos"])
     q = np.asarray(spec["start_qpos"]) + np.linspace(0.0, ramp_rad, L)[:, None] * np.ones(dof)
     p_d = np.tile([0.3, 0.0, 0.2], (L, 1)) + np.linspace(0.0, 0.1, L)[:, None] * [1, 0, 0]
-    p = p_d + np.array([ERROR_M, 0.0, 0.0])
-    return {
-        "claim": claim,
-        "sequence": spec["sequence"],
-        "times_s": (np.arange(L) * spec["dt_s"]).tolist(),
-        "p_m": p.tolist(),
-        "p_d_m": p_d.tolist(),
-        "e_p": float(np.linalg.norm(p_d - p, axis=1).sum()),
-        "w_end": spec["w"],
-        "q": q.tolist(),
-        "q_dot": np.zeros((L, dof)).tolist(),
-    }
+    motion = {"q": q.tolist(), "q_dot": np.zeros((L, dof)).tolist()}
+    return hardware_log(spec, claim, p_d, ERROR_M, spec["w"], **motion)
 
 
 def _run_hardware_job(api: TestClient) -> tuple[int, list[dict[str, Any]], float]:
