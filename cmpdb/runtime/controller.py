@@ -152,9 +152,26 @@ class CmpRuntime:
             self._posture[2] = self.gains.kq_nm_per_rad * self._q_rest
         self._trip: WatchdogError | None = None
         self._finished = False
+        self._scale = self._execution_gain_scale()
         self.e_p_m = 0.0  # eq. 14 so far: sum of ||e|| over the steps within the execution
         self.steps = 0  # steps within the execution (at most L)
         self.max_seen_error_m = 0.0
+
+    def _execution_gain_scale(self) -> FloatArray:
+        """Per basis, the factor that lifts this execution's sum of eq. 10's gains
+        psi_i P_i(k+1) over the plan's steps to at least K_p / alpha_t (the engine's
+        ``rls.execution_gain_scale``; eq. 11's path is known before the execution). Shape (N,)."""
+        floor = self.gains.min_execution_gain
+        N = self._Q.size
+        if floor <= 0.0 or not self.learn:
+            return np.ones(N)
+        Q = self._Q.copy()
+        G = np.zeros(N)
+        for decay, psi in zip(self._decay, self.reference.rls_psi, strict=True):
+            Q = decay * Q + psi
+            G += psi / Q
+        lift = floor / np.where(G > 0.0, G, 1.0)
+        return np.asarray(np.where(G > 0.0, np.maximum(1.0, lift), 1.0))
 
     @property
     def state(self) -> str:
@@ -324,7 +341,7 @@ class CmpRuntime:
         Q = self._Q
         Q *= self._decay[k] if k >= 0 else np.where(psi > 0.0, g.lam, 1.0)
         Q += psi
-        self._W += eps[:, None] * (psi / Q)  # eq. 10: w += psi P(k+1) eps
+        self._W += eps[:, None] * (psi / Q * self._scale)  # eq. 10: w += psi P(k+1) eps
         if g.anti_windup:  # no weight past its motor's limit
             np.minimum(self._W, self._limit_w, out=self._W)
             np.maximum(self._W, self._neg_limit_w, out=self._W)

@@ -35,7 +35,9 @@ class RuntimeGains:
     [N m s/rad] (the damping -N K_n q_dot), K_i ``ki`` [N s^2/m], the posture spring
     ``kq_nm_per_rad`` [N m/rad]. Eq. 13: ``alpha_t`` [N/m], ``beta_t`` [N s/m]. Eq. 11:
     forgetting factor ``lam`` and initial covariance ``p0``. ``anti_windup``: the engine's
-    rule at saturated motors (docs/decisions/anti-windup.md); False is eq. 10 as written."""
+    rule at saturated motors (docs/decisions/anti-windup.md); False is eq. 10 as written.
+    ``gain_floor``: the engine's floor of one execution's eq. 10 gain per basis at
+    K_p / alpha_t (docs/decisions/execution-gain-floor.md); False is eq. 10-11 as written."""
 
     kp_n_per_m: float
     kd_ns_per_m: float
@@ -47,6 +49,7 @@ class RuntimeGains:
     lam: float = LAMBDA
     p0: float = 1.0
     anti_windup: bool = True
+    gain_floor: bool = True
 
     def __post_init__(self) -> None:
         positive("gains.kp_n_per_m", self.kp_n_per_m)
@@ -62,7 +65,8 @@ class RuntimeGains:
     @classmethod
     def from_record(cls, record: Mapping[str, Any], **overrides: Any) -> RuntimeGains:
         """From an export's ``gains``; ``overrides`` replace fields by name. A record without
-        ``learning_anti_windup`` learned with eq. 10 as written (anti_windup False)."""
+        ``learning_anti_windup`` learned with eq. 10 as written (anti_windup False), one without
+        ``learning_gain_floor`` with eq. 10-11 as written (gain_floor False)."""
         values: dict[str, Any] = {}
         for key, required in _IMPEDANCE.items():
             if key in record:
@@ -80,8 +84,16 @@ class RuntimeGains:
             elif name in ("alpha_t", "beta_t") and name not in overrides:
                 raise InvalidInputError(f"gains.{key}", "missing")
         values["anti_windup"] = record.get("learning_anti_windup", 0) == 1
+        values["gain_floor"] = record.get("learning_gain_floor", 0) == 1
         values.update(overrides)
         return cls(**values)
+
+    @property
+    def min_execution_gain(self) -> float:
+        """The floor of one execution's eq. 10 gain per basis: K_p / alpha_t (0: none)."""
+        if not self.gain_floor or self.alpha_t <= 0.0:
+            return 0.0
+        return self.kp_n_per_m / self.alpha_t
 
     def with_(self, **changes: Any) -> RuntimeGains:
         return replace(self, **changes)

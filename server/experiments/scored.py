@@ -74,6 +74,7 @@ class ScoredEngine(PerStepEngine):
         backend: str = "batch",
         learn_in_contact: bool = True,
         anti_windup: bool = True,
+        gain_floor: bool = True,
     ) -> None:
         super().__init__(
             plant,
@@ -82,6 +83,7 @@ class ScoredEngine(PerStepEngine):
             backend=backend,
             learn_in_contact=learn_in_contact,
             anti_windup=anti_windup,
+            gain_floor=gain_floor,
         )
         if scored_steps < 1:
             raise InvalidInputError("scored_steps", f"must be >= 1, got {scored_steps}")

@@ -32,10 +32,20 @@ IN_CONTACT_KEY = "learning_in_contact"
 #: 1 when the engine's anti-windup was on; absent: eq. 10 as written (the paper's, and every
 #: TP learned before the rule existed).
 ANTI_WINDUP_KEY = "learning_anti_windup"
+#: 1 when the engine's floor of one execution's eq. 10 gain was on; absent: eq. 10-11 as
+#: written (the paper's, and every TP learned before the rule existed).
+GAIN_FLOOR_KEY = "learning_gain_floor"
 MODEL_KEY = "model_sha256"
 #: Every key a record may hold. ``learning_lead_s`` is the former batched engine's.
 GAIN_KEYS = frozenset(
-    (*IMPEDANCE_KEYS, *LEARNING_KEYS, IN_CONTACT_KEY, ANTI_WINDUP_KEY, "learning_lead_s")
+    (
+        *IMPEDANCE_KEYS,
+        *LEARNING_KEYS,
+        IN_CONTACT_KEY,
+        ANTI_WINDUP_KEY,
+        GAIN_FLOOR_KEY,
+        "learning_lead_s",
+    )
 )
 _HEX = frozenset("0123456789abcdef")
 

@@ -48,6 +48,7 @@ def job_engine(robot: Robot, learning: LearningParams, payload_kg: float = 0.0) 
         payload_kg=payload_kg,
         learn_in_contact=learning.learn_in_contact,
         anti_windup=learning.anti_windup,
+        gain_floor=learning.gain_floor,
     )
 
 

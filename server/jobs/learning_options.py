@@ -43,6 +43,7 @@ _READ: dict[str, tuple[str, Callable[[Any], Any]]] = {
     "p0": ("p0", _number(float)),
     "learn_in_contact": ("learn_in_contact", _as_stored),
     "anti_windup": ("anti_windup", _as_stored),
+    "gain_floor": ("gain_floor", _as_stored),
 }
 #: The keys of a job's params that hold its learning options, as POST /jobs names them.
 LEARNING_OPTION_KEYS = tuple(_READ)
@@ -55,7 +56,7 @@ class JobLearningOptions:
 
     ``e_c``: the e_p threshold of eq. 14 [m]; ``alpha_t`` [N/m] and ``beta_t`` [N s/m] of
     eq. 13; ``lam`` and ``p0``: lambda and P_0 of eq. 11; ``engine``, ``preset`` and
-    ``learn_in_contact`` and ``anti_windup`` as in POST /jobs.
+    ``learn_in_contact``, ``anti_windup`` and ``gain_floor`` as in POST /jobs.
     """
 
     e_c: float | None = None
@@ -68,6 +69,7 @@ class JobLearningOptions:
     p0: float | None = None
     learn_in_contact: bool | None = None
     anti_windup: bool | None = None
+    gain_floor: bool | None = None
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any]) -> JobLearningOptions:
@@ -87,6 +89,7 @@ class JobLearningOptions:
             p0=self.p0,
             learn_in_contact=self.learn_in_contact,
             anti_windup=self.anti_windup,
+            gain_floor=self.gain_floor,
         )
 
     def learning_config(

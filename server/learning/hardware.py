@@ -28,7 +28,7 @@ from server.learning.errors import InvalidInputError
 from server.learning.learner import BLOWUP_FACTOR, LearningConfig
 from server.learning.learning_signal import LearningGains
 from server.learning.phase import TorquePhase
-from server.learning.rls import IterationSchedule, RecursiveRegression
+from server.learning.rls import IterationSchedule, RecursiveRegression, execution_gain_scale
 from server.learning.validation import FloatArray, finite_array
 
 
@@ -84,12 +84,15 @@ def replay_update(
     tau_s: float,
     alpha_s: float,
     lam: float,
+    min_execution_gain: float = 0.0,
 ) -> tuple[FloatArray, FloatArray]:
     """Eq. 10-11 over one reported execution, sample by sample in time order.
 
     ``w_nm`` Shape (M, N) the weights it ran with; ``P`` Shape (N,) eq. 11's covariance
     before it; ``times_s`` Shape (n,) [s]; ``eps_nm`` Shape (n, M) eq. 13's signal at those
-    times. Returns the weights and covariance after it. Samples past tau do not learn."""
+    times. Returns the weights and covariance after it. Samples past tau do not learn.
+    ``min_execution_gain``: the engine's floor of the execution's eq. 10 gain per basis
+    (``rls.execution_gain_scale``; 0: eq. 10-11 as written)."""
     w = finite_array("w_nm", w_nm, (None, None))
     M, N = w.shape
     times = finite_array("times_s", times_s, (None,))
@@ -100,8 +103,19 @@ def replay_update(
     basis = RbfBasis(N, alpha_s)
     s = TorquePhase(alpha_s).s_of_time(times, tau_s)
     psi = basis.psi(s)
-    for k in np.flatnonzero(times < tau_s):
-        regression.update(psi[k], eps[k])
+    learning = np.flatnonzero(times < tau_s)
+    scale = np.ones(N)
+    if min_execution_gain > 0.0:  # eq. 11's path does not see eps: its gains are known first
+        path = RecursiveRegression(np.zeros((1, N)), lam=lam)
+        path.P = regression.P[:1].copy()
+        G = np.zeros(N)
+        for k in learning:
+            before = path.w.copy()
+            path.update(psi[k], np.ones(1))
+            G += (path.w - before)[0]
+        scale = execution_gain_scale(G, min_execution_gain)
+    for k in learning:
+        regression.update(psi[k], eps[k], scale=scale)
     return regression.w, np.asarray(regression.P[0])
 
 

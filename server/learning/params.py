@@ -43,7 +43,8 @@ class LearningParams:
     deviation) stops at an execution's first step that ends touching the scene, so the TP learns
     only the free-space part (:class:`~server.learning.sim.engine.PerStepEngine`).
     ``anti_windup``: the engine's rule at saturated motors (on in the ``default`` preset,
-    off in ``paper``: eq. 10 as written).
+    off in ``paper``: eq. 10 as written). ``gain_floor``: the engine's floor of one
+    execution's eq. 10 gain at K_p / alpha_t (on in ``default``, off in ``paper``).
     """
 
     engine: str
@@ -53,6 +54,7 @@ class LearningParams:
     p0: float = PAPER_P0
     learn_in_contact: bool = True
     anti_windup: bool = True
+    gain_floor: bool = True
 
     def __post_init__(self) -> None:
         LearningGains(self.alpha_t, self.beta_t)  # validates both
@@ -68,8 +70,9 @@ class LearningParams:
     def to_record(self) -> dict[str, Any]:
         """Flat record: ``learning_alpha_t``, ..., ``learning_lambda``, and ``engine``; with
         ``learning_in_contact`` 0 when the TP learned in free space only and
-        ``learning_anti_windup`` 1 when the engine's anti-windup was on (records hold numbers,
-        and one without the keys learned as the paper does)."""
+        ``learning_anti_windup`` 1 when the engine's anti-windup was on, ``learning_gain_floor`` 1
+        when its gain floor was (records hold numbers, and one without the keys learned as the
+        paper does)."""
         values = asdict(self)
         engine = values.pop("engine")
         values["lambda"] = values.pop("lam")
@@ -77,6 +80,8 @@ class LearningParams:
             values["in_contact"] = 0.0
         if values.pop("anti_windup"):
             values["anti_windup"] = 1.0
+        if values.pop("gain_floor"):
+            values["gain_floor"] = 1.0
         return {**{f"learning_{k}": v for k, v in values.items()}, "engine": engine}
 
 
@@ -92,6 +97,9 @@ LAMBDA_BY_PRESET = {"default": DEFAULT_LAMBDA, "paper": LAMBDA}
 #: The engine's anti-windup: on by default (it acts only at a saturated motor), off in the
 #: paper's preset, which runs eq. 10 as written.
 ANTI_WINDUP_BY_PRESET = {"default": True, "paper": False}
+#: The engine's floor of one execution's eq. 10 gain (K_p / alpha_t): on by default, off in
+#: the paper's preset (docs/decisions/execution-gain-floor.md).
+GAIN_FLOOR_BY_PRESET = {"default": True, "paper": False}
 
 
 def learning_params(
@@ -105,6 +113,7 @@ def learning_params(
     p0: float | None = None,
     learn_in_contact: bool | None = None,
     anti_windup: bool | None = None,
+    gain_floor: bool | None = None,
 ) -> LearningParams:
     """The robot's learning settings from ``preset``, with any value given overriding it.
 
@@ -130,9 +139,18 @@ def learning_params(
         p0=PAPER_P0 if p0 is None else p0,
         learn_in_contact=True if learn_in_contact is None else learn_in_contact,
         anti_windup=ANTI_WINDUP_BY_PRESET[preset] if anti_windup is None else anti_windup,
+        gain_floor=GAIN_FLOOR_BY_PRESET[preset] if gain_floor is None else gain_floor,
     )
 
 
 def learning_gains(robot: Robot) -> LearningGains:
     """The robot's default eq. 13 gains (``learning_params(robot).gains``)."""
     return learning_params(robot).gains
+
+
+def execution_gain_floor(kp_n_per_m: float, params: LearningParams) -> float:
+    """The floor of one execution's eq. 10 gain per basis, K_p / alpha_t (0: off, or no
+    learning); the engine's ``PerStepEngine.min_execution_gain``."""
+    if not params.gain_floor or params.alpha_t <= 0.0:
+        return 0.0
+    return float(kp_n_per_m / params.alpha_t)

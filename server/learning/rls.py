@@ -112,8 +112,9 @@ class RecursiveRegression:
         self.P = P
         self.lam = float(lam)
 
-    def update(self, psi: FloatArray, eps: FloatArray) -> None:
-        """One sample of eq. 10-11. ``psi`` Shape (N,) raw activations.
+    def update(self, psi: FloatArray, eps: FloatArray, scale: FloatArray | None = None) -> None:
+        """One sample of eq. 10-11. ``psi`` Shape (N,) raw activations; ``scale`` Shape (N,):
+        eq. 10's gain per basis times it (``execution_gain_scale``; None: 1).
 
         ``eps`` [N m] is Shape (M,), the learning signal of eq. 13 shared by all bases, or
         Shape (M, N), one residual per basis (locally weighted regression, where basis i
@@ -125,15 +126,19 @@ class RecursiveRegression:
         P = (P - P**2 / (self.lam / psi_a + P)) / self.lam
         self.P[:, active] = P
         eps_a = eps[:, None] if eps.ndim == 1 else eps[:, active]
-        self.w[:, active] += psi_a * P * eps_a
+        gain = psi_a * P if scale is None else psi_a * P * scale[active]
+        self.w[:, active] += gain * eps_a
 
-    def shared_iteration_gains(self, schedule: IterationSchedule) -> FloatArray:
+    def shared_iteration_gains(
+        self, schedule: IterationSchedule, *, min_execution_gain: float = 0.0
+    ) -> FloatArray:
         """psi_i(t_k) P_i(t_k + 1) for every sample k of an iteration. Shape (T, N).
 
         Advances P to the end of the iteration. Eq. 10 at sample k is then
         ``w += eps_k[:, None] * gains[k]``, exactly ``update`` applied in order. Eq. 11
         never sees the joint, so P stays equal across joints when P_0 is (the learner's
-        case), and one path serves them all.
+        case), and one path serves them all. ``min_execution_gain`` > 0: each basis's gains
+        scaled up to that sum over the iteration (``execution_gain_scale``); P is eq. 11's.
         """
         if not np.all(self.P[0] == self.P):
             raise InvalidInputError("P", "joints have different covariances")
@@ -142,4 +147,22 @@ class RecursiveRegression:
         Q0 = 1.0 / self.P[0]
         P_next = 1.0 / (schedule.A * Q0 + schedule.C)  # (T, N)
         self.P = np.tile(P_next[-1], (self.P.shape[0], 1))
-        return np.asarray(P_next * schedule.gain_psi)
+        gains = P_next * schedule.gain_psi
+        return np.asarray(gains * execution_gain_scale(gains.sum(axis=0), min_execution_gain))
+
+
+def execution_gain_scale(G: ArrayLike, min_execution_gain: float) -> FloatArray:
+    """Per basis, the factor that lifts G_i = sum_k psi_i P_i(k+1), one execution's sum of
+    eq. 10's gains Shape (N,), to at least ``min_execution_gain`` (1 where G_i is there
+    already, or 0: a basis that never learns). Shape (N,).
+
+    With eps constant over basis i's window, eq. 10 moves w_i by G_i eps in one execution.
+    The learner's floor is K_p / alpha_t = 1 / r: the TP then takes over at least the
+    impedance's own torque K_p J^T e per execution, however much eq. 11 has averaged over
+    past executions (docs/decisions/execution-gain-floor.md).
+    """
+    G = np.asarray(G, dtype=np.float64)
+    if min_execution_gain <= 0.0:
+        return np.ones_like(G)
+    lift = min_execution_gain / np.where(G > 0.0, G, 1.0)
+    return np.asarray(np.where(G > 0.0, np.maximum(1.0, lift), 1.0))

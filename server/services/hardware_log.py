@@ -17,7 +17,7 @@ from db.repository.jobs import add_iteration
 from server.learning.errors import InvalidInputError
 from server.learning.hardware import learning_signal, replay_update
 from server.learning.kinematics import site_jacobian
-from server.learning.params import LearningParams
+from server.learning.params import LearningParams, execution_gain_floor
 from server.learning.robots import Robot
 from server.learning.sim.plan import ExecutionPlan
 from server.learning.tp import ALPHA_S
@@ -171,4 +171,5 @@ def between_executions_weights(
         tau_s=plan.tau_s,
         alpha_s=plan.alpha_s,
         lam=learning.lam,
+        min_execution_gain=execution_gain_floor(robot.gains["low"].kp_n_per_m, learning),
     )

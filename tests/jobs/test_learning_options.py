@@ -33,6 +33,7 @@ OPTIONS: dict[str, Any] = {
     "p0": 2.0,
     "learn_in_contact": False,
     "anti_windup": True,  # the paper preset's is False: the option overrides it
+    "gain_floor": True,  # the same
 }
 JOBS = [
     (LearnJobCreate, {"type": "learn", "cmp_id": 1, "init": "zero"}),
@@ -84,6 +85,7 @@ def test_the_job_learns_with_the_options_it_was_given() -> None:
         p0=2.0,
         learn_in_contact=False,
         anti_windup=True,
+        gain_floor=True,
     )
     n_steps = 500
     config = options.learning_config(n_steps, learning, done=2)

@@ -15,6 +15,7 @@ from server.learning import (
     RbfBasis,
     RecursiveRegression,
     TorquePrimitive,
+    rls,
 )
 from server.learning.basis import PSI_FLOOR
 from server.learning.rls import LAMBDA
@@ -189,3 +190,37 @@ def test_shared_gain_path_equals_per_sample_updates() -> None:
         w += eps[k][:, None] * gains[k]
     np.testing.assert_allclose(w, per_sample.w, rtol=0, atol=1e-12)
     np.testing.assert_allclose(shared.P, per_sample.P, rtol=1e-12, atol=0)
+
+
+def test_the_execution_gain_floor_lifts_only_bases_below_it() -> None:
+    """``min_execution_gain``: each basis's gains summed over the iteration reach at least the
+    floor, those already above it are untouched, P stays eq. 11's, and ``update`` with the
+    same ``scale`` gives the same weights (the replay of a hardware execution)."""
+    rng = np.random.default_rng(3)
+    t = np.arange(0.0, 1.0, DT_S)
+    tp = TorquePrimitive.zeros(4, 30, tau_s=1.0)
+    psi = tp.basis.psi(tp.phase(t))
+    schedule = IterationSchedule(psi, lam=0.999)
+    eps = rng.normal(size=(t.size, 4))
+    w0 = rng.normal(size=(4, 30))
+    plain = RecursiveRegression(w0, P0=1.0, lam=0.999)
+    G_first = plain.shared_iteration_gains(schedule).sum(axis=0)  # from P_0: 3.1-4.1
+    G_later = plain.shared_iteration_gains(schedule).sum(axis=0)  # averaged: 0.7-0.9
+    assert G_first.min() > 2.0 and G_later.max() < 1.0
+    floored = RecursiveRegression(w0, P0=1.0, lam=0.999)
+    first = floored.shared_iteration_gains(schedule, min_execution_gain=2.0)
+    np.testing.assert_array_equal(first.sum(axis=0) >= G_first, True)
+    np.testing.assert_allclose(first.sum(axis=0), G_first, rtol=1e-12)  # above 2: untouched
+    P_before = floored.P.copy()
+    later = floored.shared_iteration_gains(schedule, min_execution_gain=2.0)
+    np.testing.assert_allclose(later.sum(axis=0), 2.0, rtol=1e-12)  # lifted to the floor
+    np.testing.assert_allclose(floored.P, plain.P, rtol=1e-12, atol=0)  # eq. 11 unchanged
+    # sample by sample with the same factor: the same weights
+    per_sample = RecursiveRegression(w0, lam=0.999)
+    per_sample.P = P_before
+    scale = rls.execution_gain_scale(G_later, 2.0)
+    for k in range(t.size):
+        per_sample.update(psi[k], eps[k], scale=scale)
+    w = w0 + np.einsum("kj,ki->ji", eps, later)
+    np.testing.assert_allclose(per_sample.w, w, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(rls.execution_gain_scale(G_later, 0.0), 1.0)  # off

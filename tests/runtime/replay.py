@@ -43,6 +43,7 @@ def runtime_gains(robot: Robot, params: LearningParams, learning: LearningGains)
         lam=params.lam,
         p0=params.p0,
         anti_windup=params.anti_windup,
+        gain_floor=params.gain_floor,
     )
 
 
@@ -62,7 +63,9 @@ def engine_then_runtime(
     gains = learning or params.gains
     log = StepLog()
     plant = ImpedancePlant(robot, robot.gains["low"], payload_kg)
-    engine = PerStepEngine(plant, gains, anti_windup=params.anti_windup, step_log=log)
+    engine = PerStepEngine(
+        plant, gains, anti_windup=params.anti_windup, gain_floor=params.gain_floor, step_log=log
+    )
     regression = RecursiveRegression(
         np.zeros((robot.dof, plan.n_basis)), P0=params.p0, lam=params.lam
     )

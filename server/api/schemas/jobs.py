@@ -55,6 +55,16 @@ AntiWindup = Annotated[
         "grows past the limit. false (the paper preset's): eq. 10 as written.",
     ),
 ]
+GainFloor = Annotated[
+    bool | None,
+    Field(
+        description="The engine's floor of one execution's eq. 10 gain. true (the default "
+        "preset's; a deviation that acts once eq. 11 has averaged over past executions): each "
+        "basis's gains summed over an execution are lifted to at least K_p / alpha_t, so an "
+        "execution still moves the TP by the impedance's own torque at the error. false (the "
+        "paper preset's): eq. 10-11 as written.",
+    ),
+]
 EC = Annotated[
     float | None,
     Field(
@@ -89,6 +99,7 @@ class LearningOptions(BaseModel):
     p0: P0 = None
     learn_in_contact: LearnInContact = None
     anti_windup: AntiWindup = None
+    gain_floor: GainFloor = None
 
 
 # A job's own fields are in a base of their own only so that they come first in the body's

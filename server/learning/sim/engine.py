@@ -67,6 +67,12 @@ class PerStepEngine:
     integrate torque that will never be applied (docs/decisions/anti-windup.md). Without
     saturation it is the paper's method, bit for bit; False: eq. 10 as written, always.
 
+    ``gain_floor`` True (the default; a deviation that acts only once eq. 11 has averaged
+    over past executions): eq. 10's gains of each basis summed over an execution are lifted
+    to at least K_p / alpha_t (``rls.execution_gain_scale``), so that one execution still
+    moves the TP by the impedance's own torque at the error
+    (docs/decisions/execution-gain-floor.md). False: eq. 10-11 as written.
+
     ``step_log``: record every step's observation and command there (``sim/step_log.py``;
     off by default, and the loop's code is the same either way).
 
@@ -84,6 +90,7 @@ class PerStepEngine:
         backend: str = "batch",
         learn_in_contact: bool = True,
         anti_windup: bool = True,
+        gain_floor: bool = True,
         step_log: StepLog | None = None,
         native: bool | None = None,
     ) -> None:
@@ -107,6 +114,7 @@ class PerStepEngine:
         self.backend = backend
         self.learn_in_contact = bool(learn_in_contact)
         self.anti_windup = bool(anti_windup)
+        self.gain_floor = bool(gain_floor)
         self.step_log = step_log
         self._steppers: dict[int, Stepper] = {}
         self._native_loops: dict[int, NativeLoop] = {}
@@ -123,6 +131,14 @@ class PerStepEngine:
     def close(self) -> None:
         self._steppers.clear()
         self._native_loops.clear()
+
+    @property
+    def min_execution_gain(self) -> float:
+        """The floor of one execution's eq. 10 gain per basis: K_p / alpha_t (0: none)."""
+        alpha = self.learning.alpha_t
+        if not self.gain_floor or alpha <= 0.0:
+            return 0.0
+        return float(self.plant.law.gains.kp_n_per_m / alpha)
 
     @property
     def runs_native(self) -> bool:
@@ -274,8 +290,11 @@ class PerStepEngine:
         # Eq. 11 does not see the error: its covariance path, hence psi_i P_i(t+1) of eq. 10,
         # is known for the whole execution (rls.py). Zero where a movement does not learn.
         no_gain = np.zeros((L, N))
+        floor = self.min_execution_gain
         step_gain = [
-            _own(r.shared_iteration_gains(plan.schedule(r.lam))) if learning else no_gain
+            _own(r.shared_iteration_gains(plan.schedule(r.lam), min_execution_gain=floor))
+            if learning
+            else no_gain
             for plan, r, learning in zip(plans, regressions, learn, strict=True)
         ]
         W = np.stack([regression.w for regression in regressions])  # (B, M, N), in place

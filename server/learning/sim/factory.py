@@ -21,10 +21,12 @@ def make_engine(
     nthread: int = 1,
     learn_in_contact: bool = True,
     anti_windup: bool = True,
+    gain_floor: bool = True,
 ) -> PerStepEngine:
     """The engine ``engine`` on the robot with ``gains`` (default: its low preset);
     ``learn_in_contact`` False: the opt-in of :class:`PerStepEngine`; ``anti_windup``: its
-    rule at saturated motors (False: eq. 10 as written)."""
+    rule at saturated motors (False: eq. 10 as written); ``gain_floor``: its floor of one
+    execution's eq. 10 gain (False: eq. 10-11 as written)."""
     if engine not in ENGINES:
         raise InvalidInputError("engine", f"must be one of {tuple(ENGINES)}, got {engine!r}")
     plant = ImpedancePlant(robot, gains or robot.gains["low"], payload_kg)
@@ -35,4 +37,5 @@ def make_engine(
         backend=ENGINES[engine],
         learn_in_contact=learn_in_contact,
         anti_windup=anti_windup,
+        gain_floor=gain_floor,
     )
