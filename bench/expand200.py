@@ -12,13 +12,24 @@ checks included), ``expand200_zero_shot_fraction`` (queries stored without learn
 stored before the round, on a fresh database): the same figures as ``expand200_batched_*``,
 and ``expand200_batched_speedup``, the sequential wall time over the batched one, both
 measured in this run.
+
+Last, the sequential job runs once more as the code ran before the compiled core (issue 27):
+the numpy per-step loop (CMPDB_NATIVE=0), the GPR likelihood evaluated through sklearn's
+kernel objects (``hyper.KernelObjectLikelihood``) and every learned row loaded again for each
+round (``select_examples``). ``expand200_before_*`` are its figures and
+``expand200_speedup`` is its wall time over the sequential job's: the same arithmetic to
+rounding, so the executions must agree too.
 """
 
 from __future__ import annotations
 
+import os
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 from sqlalchemy import func, select
@@ -27,7 +38,12 @@ from db.engine import Database
 from db.migrate import upgrade
 from db.models import JobIterationRecord
 from db.repository.jobs import create_job, get_job
+from server.jobs import expand_job
 from server.jobs.execute import run_job
+from server.jobs.gpr_examples import ExampleSelection, select_examples
+from server.learning import native
+from server.learning.gpr import hyper
+from server.learning.gpr.space import QuerySpace
 
 N_QUERIES = 200
 RADIUS_M = 0.14
@@ -79,10 +95,43 @@ def _expand_job(batch_size: int) -> dict[str, float]:
     }
 
 
+class _EveryRowEachRound:
+    """``ExampleReader``'s interface over ``select_examples``: all rows, every round."""
+
+    def __init__(self, db: Database, *, robot: str, space: QuerySpace) -> None:
+        self._db, self._robot, self._space = db, robot, space
+
+    def select(self) -> ExampleSelection:
+        return select_examples(self._db, robot=self._robot, space=self._space)
+
+
+@contextmanager
+def _as_before_the_compiled_core() -> Iterator[None]:
+    """The numpy per-step loop, the kernel-object likelihood and a full read of the examples
+    per round, restored on exit."""
+    saved = os.environ.get(native.ENV_SWITCH)
+    os.environ[native.ENV_SWITCH] = "0"
+    try:
+        with (
+            mock.patch.object(hyper, "LIKELIHOOD", hyper.KernelObjectLikelihood),
+            mock.patch.object(expand_job, "ExampleReader", _EveryRowEachRound),
+        ):
+            yield
+    finally:
+        if saved is None:
+            del os.environ[native.ENV_SWITCH]
+        else:
+            os.environ[native.ENV_SWITCH] = saved
+
+
 def run() -> dict[str, float]:
     sequential = _expand_job(batch_size=1)
     batched = _expand_job(batch_size=BATCH_SIZE)
+    with _as_before_the_compiled_core():
+        before = _expand_job(batch_size=1)
     figures = {f"expand200_{key}": value for key, value in sequential.items()}
     figures |= {f"expand200_batched_{key}": value for key, value in batched.items()}
+    figures |= {f"expand200_before_{key}": value for key, value in before.items()}
     figures["expand200_batched_speedup"] = sequential["s"] / batched["s"]
+    figures["expand200_speedup"] = before["s"] / sequential["s"]
     return figures

@@ -18,7 +18,7 @@ from db.robot_models import DatabaseRobots
 from db.vocabulary import ExpandOutcome
 from server.jobs.claim import JobRun
 from server.jobs.gains import gains_record
-from server.jobs.gpr_examples import regressing_with, select_examples
+from server.jobs.gpr_examples import ExampleReader, regressing_with
 from server.jobs.learn_job import Outcome, job_engine, job_learning_params
 from server.jobs.learning_options import JobLearningOptions
 from server.jobs.progress import Progress
@@ -66,9 +66,10 @@ def expand_job(run: JobRun, params: dict[str, Any], progress: Progress) -> Outco
     members_of = rounds(
         map(query, range(done, len(queries))), batch_size, key=lambda q: q.engine_key
     )
+    reader = ExampleReader(db, robot=robot.name, space=space)
     with EngineByPayload(lambda payload: job_engine(robot, learning, payload)) as engine_for:
         for members in members_of:
-            selection = select_examples(db, robot=robot.name, space=space)
+            selection = reader.select()
             if selection.other_model:
                 log.info(
                     "job %s: %d learned CMP(s) of %s left out of the GPR: learned on another "

@@ -3,16 +3,17 @@
 The one place that decides which rows are examples: learned, in the space, and with a TP
 learned under the robot's current gains on an exact engine, on the robot's current model
 (its ``model_sha256``: ``server.jobs.gains``).
-``learned_examples`` reads them all (the jobs); ``LearnedSource`` is the same set as the
-``GprCache``'s ``ExampleSource`` (POST /generalize), read incrementally. A row becomes an
-example in ``db.repository.generalize.learned_example``.
+``learned_examples`` reads them all (a learn job); ``ExampleReader`` reads the same set
+round after round, loading only new and changed rows (an expand job); ``LearnedSource`` is
+the same set as the ``GprCache``'s ``ExampleSource`` (POST /generalize), read incrementally.
+A row becomes an example in ``db.repository.generalize.learned_example``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Hashable, Sequence
+from collections.abc import Hashable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import cast
+from typing import Any, cast
 
 from sqlalchemy.orm import Session
 
@@ -63,6 +64,59 @@ def select_examples(
         ]
         other = sum(1 for row in rows if not same_model(row.gains, sha256))
     return ExampleSelection(examples, other)
+
+
+@dataclass(frozen=True)
+class _Loaded:
+    """What a learned row contributes, as of its ``version``."""
+
+    version: int
+    gains: Mapping[str, Any] | None
+    example: Cmp | None  # None: outside the space's dimension or without a TP
+
+
+class ExampleReader:
+    """``select_examples`` for the rounds of one job: the same examples in the same order (by
+    id), but each round loads only the rows added or changed (a new ``version``) since the
+    last one. An expand job of n queries would otherwise load O(n^2) rows.
+    The robot's gains and model are read every round, as ``select_examples`` reads them.
+    """
+
+    def __init__(self, db: Database, *, robot: str, space: QuerySpace) -> None:
+        self._db, self._robot, self._space = db, robot, space
+        self._rows: dict[int, _Loaded] = {}
+
+    def select(self) -> ExampleSelection:
+        arm = DatabaseRobots(self._db).load_robot(self._robot)
+        gains, sha256 = arm.gains["low"], arm.model_sha256
+        space = self._space
+        with self._db.read() as session:
+            revisions = queries.learned_revisions(
+                session, robot=self._robot, query_space=space.name
+            )
+            stale = {
+                key
+                for key, version in revisions.items()
+                if key not in self._rows or self._rows[key].version != version
+            }
+            fresh = (
+                queries.learned_cmps_by_id(
+                    session, robot=self._robot, query_space=space.name, ids=stale
+                )
+                if stale
+                else []
+            )
+            for row in fresh:
+                usable = row.query_dim == space.n_dims and bool(row.tp)
+                example = queries.learned_example(row) if usable else None
+                self._rows[row.id] = _Loaded(int(row.version), row.gains, example)
+        for key in [key for key in self._rows if key not in revisions]:
+            del self._rows[key]  # deleted, or no longer learned
+        rows = [self._rows[key] for key in sorted(self._rows)]
+        rows = [row for row in rows if row.example is not None]
+        examples = [cast(Cmp, row.example) for row in rows if compatible(row.gains, gains, sha256)]
+        other = sum(1 for row in rows if not same_model(row.gains, sha256))
+        return ExampleSelection(examples, other)
 
 
 def learned_examples(

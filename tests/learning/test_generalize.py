@@ -24,6 +24,9 @@ from server.learning.generalize import (
 )
 from server.learning.gpr.hyper import (
     DEFAULT_LENGTH_SCALE,
+    SharedLikelihood,
+    kernel_log_marginal_likelihood,
+    length_scale_floor,
     make_kernel,
     shared_log_marginal_likelihood,
 )
@@ -124,16 +127,15 @@ def test_shared_log_marginal_likelihood_gradient_matches_finite_differences() ->
     Y = np.sin(X @ rng.normal(size=(2, 5)))
     kernel = make_kernel(2)
     theta = np.log([1.5, 0.8, 1.3, 1e-3])
-    lml, gradient = shared_log_marginal_likelihood(kernel.clone_with_theta(theta), theta, X, Y)
+    lml, gradient = shared_log_marginal_likelihood(theta, X, Y)
     step = 1e-6
     numeric = np.empty_like(theta)
     for i in range(theta.size):
         up, down = theta.copy(), theta.copy()
         up[i] += step
         down[i] -= step
-        work = kernel.clone_with_theta(theta)
-        lml_up = shared_log_marginal_likelihood(work, up, X, Y)[0]
-        lml_down = shared_log_marginal_likelihood(work, down, X, Y)[0]
+        lml_up = shared_log_marginal_likelihood(up, X, Y)[0]
+        lml_down = shared_log_marginal_likelihood(down, X, Y)[0]
         numeric[i] = (lml_up - lml_down) / (2 * step)
     np.testing.assert_allclose(gradient, numeric, rtol=1e-5, atol=1e-6)
     # Same value as sklearn's per-output sum.
@@ -142,6 +144,37 @@ def test_shared_log_marginal_likelihood_gradient_matches_finite_differences() ->
     gp = GaussianProcessRegressor(kernel.clone_with_theta(theta), optimizer=None, alpha=1e-10)
     gp.fit(X, Y)
     assert abs(gp.log_marginal_likelihood(theta) - lml) < 1e-8 * abs(lml)
+
+
+@pytest.mark.parametrize("n", [2, 40, 200])
+def test_shared_likelihood_agrees_with_sklearn_kernel_objects(n: int) -> None:
+    """The (n, n)-only evaluation fits use is the kernel objects' sum to rounding, at the
+    default start, at random starts across the bounds (ill-conditioned ones included: noise
+    1e-6 with long length scales) and at the bounds' corners; -inf where both find K not PD."""
+    rng = np.random.default_rng(n)
+    X = rng.uniform(-1.7, 1.7, size=(n, 2))
+    Y = np.column_stack([np.sin(X @ rng.normal(size=2)) for _ in range(184)])
+    Y = (Y - Y.mean(axis=0)) / np.maximum(Y.std(axis=0), 1e-12)
+    kernel = make_kernel(2, length_scale_floor(X) if n > 2 else 1e-2)
+    bounds = kernel.bounds
+    thetas = [kernel.theta, bounds[:, 0], bounds[:, 1]]
+    thetas += [rng.uniform(bounds[:, 0], bounds[:, 1]) for _ in range(8)]
+    fast = SharedLikelihood(X, Y)
+    work = kernel.clone_with_theta(kernel.theta)
+    compared = 0
+    for theta in thetas:
+        reference, reference_gradient = kernel_log_marginal_likelihood(work, theta, X, Y)
+        lml, gradient = fast(theta)
+        if not np.isfinite(reference):
+            assert lml == -np.inf
+            continue
+        compared += 1
+        # measured: <= 4e-10 relative on the value, <= 1e-9 of the largest gradient entry
+        # (the two invert an ill-conditioned K by different routes)
+        assert abs(lml - reference) <= 5e-9 * max(1.0, abs(reference))
+        scale = max(1.0, float(np.max(np.abs(reference_gradient))))
+        assert np.max(np.abs(gradient - reference_gradient)) <= 1e-7 * scale
+    assert compared >= 8
 
 
 def _with(example: Cmp, **changes) -> Cmp:

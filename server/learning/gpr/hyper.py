@@ -3,13 +3,16 @@
 All P normalised outputs share one kernel k(c, c') = s^2 exp(-|(c - c') / l|^2 / 2) + n^2 d,
 so the log marginal likelihood is the sum over outputs (Rasmussen & Williams eq. 2.30, 5.9):
 
-    log p(Y) = -tr(Y^T K^-1 Y) / 2 - P log|K| / 2 - n P log(2 pi) / 2
-    d/dtheta = tr((A A^T - P K^-1) dK/dtheta) / 2,      A = K^-1 Y
+    log p(Y) = -tr(K^-1 S) / 2 - P log|K| / 2 - n P log(2 pi) / 2,      S = Y Y^T
+    d/dtheta = tr((K^-1 S K^-1 - P K^-1) dK/dtheta) / 2
 
 scikit-learn's ``GaussianProcessRegressor`` computes the same sum but forms an (n, n, P)
-tensor per evaluation. Summing over outputs first leaves (n, n) matrices only, so
-hyperparameters are optimised here with sklearn's kernel objects and L-BFGS-B, and the
-posterior is then built by sklearn with ``optimizer=None`` (docs/decisions/gpr-outputs.md).
+tensor per evaluation. ``SharedLikelihood`` keeps (n, n) matrices only: S once per fit, the
+squared distances per query dimension once per fit, and per evaluation one Cholesky factor,
+K^-1 from it (LAPACK potri) and two products. The hyperparameters are optimised with L-BFGS-B
+and the posterior is then built by sklearn with ``optimizer=None``
+(docs/decisions/gpr-outputs.md). ``kernel_log_marginal_likelihood`` evaluates the same sum
+through sklearn's kernel objects, as fits did before: the cross-check of the fast one.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import cholesky, solve_triangular
+from scipy.linalg.lapack import dpotrf, dpotri
 from scipy.optimize import minimize
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, Kernel, WhiteKernel
 
@@ -88,10 +92,70 @@ class KernelParams:
         return kernel.clone_with_theta(log_values)
 
 
+class SharedLikelihood:
+    """log p(Y | X, theta) and its gradient in theta (log hyperparameters: log s^2, log l
+    Shape (K,), log n^2) for fixed normalised ``X`` Shape (n, K) and ``Y`` Shape (n, P).
+
+    Calling it returns (-inf, zeros) where K is not positive definite. Agrees with
+    ``kernel_log_marginal_likelihood`` to rounding (tests/learning/test_generalize.py); 3-7x
+    faster for the n <= 256 examples a fit uses (``python -m bench gpr``).
+    """
+
+    def __init__(self, X: FloatArray, Y: FloatArray) -> None:
+        n, n_dims = X.shape
+        difference = X[:, None, :] - X[None, :, :]
+        # (K, n n): the squared distance along each query dimension, fixed during a fit
+        self._squared = np.ascontiguousarray(np.moveaxis(difference**2, -1, 0)).reshape(
+            n_dims, n * n
+        )
+        self._S = Y @ Y.T  # (n, n): Y enters log p(Y) only through Y Y^T
+        self._n, self._P = Y.shape
+        self._constant = 0.5 * self._n * self._P * np.log(2.0 * np.pi)
+
+    def __call__(self, theta: FloatArray) -> tuple[float, FloatArray]:
+        n, P = self._n, self._P
+        amplitude, noise = np.exp(theta[0]), np.exp(theta[-1])
+        inverse_l2 = np.exp(-2.0 * theta[1:-1])
+        K_rbf = amplitude * np.exp(-0.5 * (inverse_l2 @ self._squared)).reshape(n, n)
+        K = K_rbf.copy()
+        K.flat[:: n + 1] += noise + JITTER
+        L, info = dpotrf(K, lower=1, clean=1)
+        if info != 0:
+            return -np.inf, np.zeros_like(theta)
+        K_inv, info = dpotri(L, lower=1)
+        if info != 0:
+            return -np.inf, np.zeros_like(theta)
+        # potri fills the lower triangle and leaves L's zero upper one (clean=1): add the
+        # transpose and halve the doubled diagonal (both exact in floating point)
+        K_inv += K_inv.T
+        K_inv.flat[:: n + 1] *= 0.5
+        K_inv_S = K_inv @ self._S
+        lml = (
+            -0.5 * float(np.trace(K_inv_S)) - P * float(np.sum(np.log(np.diag(L)))) - self._constant
+        )
+        inner = K_inv_S @ K_inv - P * K_inv
+        # dK/dlog s^2 = K_rbf, dK/dlog l_k = K_rbf (c_k - c'_k)^2 / l_k^2, dK/dlog n^2 = n^2 I
+        weighted = (inner * K_rbf).reshape(-1)
+        gradient = np.empty_like(theta, dtype=float)
+        gradient[0] = 0.5 * float(weighted.sum())
+        gradient[1:-1] = 0.5 * (self._squared @ weighted) * inverse_l2
+        gradient[-1] = 0.5 * noise * float(np.trace(inner))
+        return lml, gradient
+
+
 def shared_log_marginal_likelihood(
+    theta: FloatArray, X: FloatArray, Y: FloatArray
+) -> tuple[float, FloatArray]:
+    """log p(Y | X, theta) and its gradient, once (a fit builds one ``SharedLikelihood``)."""
+    return SharedLikelihood(X, Y)(theta)
+
+
+def kernel_log_marginal_likelihood(
     kernel: Kernel, theta: FloatArray, X: FloatArray, Y: FloatArray
 ) -> tuple[float, FloatArray]:
-    """log p(Y | X, theta) and its gradient in theta (log hyperparameters).
+    """log p(Y | X, theta) and its gradient in theta, through sklearn's kernel objects.
+
+    The reference ``SharedLikelihood`` is tested against (and what fits evaluated before it).
 
     ``X`` Shape (n, K), ``Y`` Shape (n, P), both normalised. -inf if K is not positive definite.
     ``kernel`` is a working copy whose theta is overwritten (cheaper than cloning per call).
@@ -117,6 +181,22 @@ def shared_log_marginal_likelihood(
     return lml, gradient
 
 
+class KernelObjectLikelihood:
+    """``SharedLikelihood``'s interface over ``kernel_log_marginal_likelihood``: how fits
+    evaluated the likelihood before it (``bench/expand200.py``'s "before" run)."""
+
+    def __init__(self, X: FloatArray, Y: FloatArray) -> None:
+        self._X, self._Y = X, Y
+        self._work = make_kernel(X.shape[1])
+
+    def __call__(self, theta: FloatArray) -> tuple[float, FloatArray]:
+        return kernel_log_marginal_likelihood(self._work, theta, self._X, self._Y)
+
+
+#: What ``fit_hyperparameters`` evaluates: a class built once per fit from (X, Y).
+LIKELIHOOD: type[SharedLikelihood] | type[KernelObjectLikelihood] = SharedLikelihood
+
+
 def fit_hyperparameters(
     X: FloatArray,
     Y: FloatArray,
@@ -131,10 +211,10 @@ def fit_hyperparameters(
     hyperparameters, clipped to the bounds) replaces the default and random starts."""
     kernel = make_kernel(X.shape[1], length_scale_floor(X))
     bounds = kernel.bounds
-    work = kernel.clone_with_theta(kernel.theta)
+    likelihood = LIKELIHOOD(X, Y)
 
     def objective(theta: FloatArray) -> tuple[float, FloatArray]:
-        lml, gradient = shared_log_marginal_likelihood(work, theta, X, Y)
+        lml, gradient = likelihood(theta)
         if not np.isfinite(lml):
             return 1e300, np.zeros_like(theta)
         return -lml, -gradient
