@@ -6,12 +6,14 @@ simulator's own rate as Python sees it, on the same motions (MuJoCo's cost depen
 friction-loss constraints). exact_steps_per_s_<B>: aggregate controlled steps per second of
 B reaches learned side by side on one thread (execution + per-step regression).
 exact_ratio: B = 8 over raw; exact_ratio_32: B = 32; exact_single_ratio: B = 1.
-exact_2thread_speedup: B = 8 on two threads against one (wall time).
+exact_2thread_speedup: B = 8 on two threads against one, both by wall time.
 
 This machine is shared and its speed drifts by 2x over seconds, so every timed unit is
 short (one execution of each kind), the kinds alternate, and each figure is the best of
 REPEATS: a burst of load hits every side alike and the best times are the undisturbed ones.
-CPU time of this process is used except for the two-thread run (whose CPU time counts both).
+CPU time of this process is used for the rates; the two-thread speedup compares wall times
+(a two-thread run's CPU time counts both threads), the one-thread side timed by wall clock too,
+so that time the process waits for a core counts alike on both sides.
 """
 
 from __future__ import annotations
@@ -69,6 +71,7 @@ def run() -> dict[str, float]:
 
     work: dict[int, Callable[[], object]] = {0: raw}
     work.update({b: _learning_run(engines[b], plans[b]) for b in engines})
+    work[-1] = work[8]  # B = 8 on one thread again, by wall clock: the speedup's baseline
     best = {key: np.inf for key in work}
     try:
         for _ in range(REPEATS):
@@ -81,12 +84,12 @@ def run() -> dict[str, float]:
         for engine in engines.values():
             engine.close()
     raw_rate = 8 * n_steps / best[0]
-    rate = {b: n_steps * len(plans[b]) / best[b] for b in engines}
+    rate = {b: n_steps * len(plans[b]) / best[b] for b in BATCHES}
     figures = {"raw_steps_per_s": raw_rate}
     for b in BATCHES:
         figures[f"exact_steps_per_s_{b}"] = rate[b]
     figures["exact_ratio"] = rate[8] / raw_rate
     figures["exact_ratio_32"] = rate[32] / raw_rate
     figures["exact_single_ratio"] = rate[1] / raw_rate
-    figures["exact_2thread_speedup"] = rate[-8] / rate[8]
+    figures["exact_2thread_speedup"] = best[-1] / best[-8]
     return figures
