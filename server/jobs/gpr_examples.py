@@ -110,8 +110,11 @@ class ExampleReader:
                 usable = row.query_dim == space.n_dims and bool(row.tp)
                 example = queries.learned_example(row) if usable else None
                 self._rows[row.id] = _Loaded(int(row.version), row.gains, example)
-        for key in [key for key in self._rows if key not in revisions]:
-            del self._rows[key]  # deleted, or no longer learned
+        # Deleted or no longer learned; or gone between the two reads (a backend that reads
+        # each statement's own snapshot), which the next round would otherwise not see.
+        gone = stale.difference(row.id for row in fresh)
+        for key in [key for key in self._rows if key not in revisions or key in gone]:
+            del self._rows[key]
         rows = [self._rows[key] for key in sorted(self._rows)]
         rows = [row for row in rows if row.example is not None]
         examples = [cast(Cmp, row.example) for row in rows if compatible(row.gains, gains, sha256)]
