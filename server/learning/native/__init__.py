@@ -5,48 +5,65 @@ the numpy path, or no C++ compiler / a failed build (then ONE warning says so, a
 engine runs its numpy loop, the reference this core is tested against).
 
 The build links against the libmujoco of the installed ``mujoco`` wheel (its headers ship in
-it) and lands in a cache folder keyed by the source, the MuJoCo version and the compiler
-flags, written to a temporary name and renamed: test workers building at once each rename a
-complete library, never a half-written one. ``python -m server.learning.native`` builds it
-ahead (the Makefile's install step does).
+it) and includes the per-step CMP math of ``cmpdb/runtime/native/cmp_step.h``, which the
+robot-side runtime's compiled step shares; it lands in a cache folder keyed by both sources,
+the MuJoCo version and the compiler flags (server/learning/cxx.py: built under a temporary
+name and renamed). ``python -m server.learning.native`` builds it ahead (the Makefile's
+install step does).
 """
 
 from __future__ import annotations
 
 import ctypes
-import hashlib
+import importlib.util
 import logging
-import os
-import shutil
 import subprocess
-import tempfile
 import threading
 from pathlib import Path
 
 import mujoco
 
+from server.learning.cxx import (
+    ENV_CACHE,
+    ENV_SWITCH,
+    FLAGS,
+    NativeUnavailableError,
+    build_library,
+    cache_dir,
+    compiler,
+    enabled,
+    source_key,
+)
 from server.learning.native.layout import CmpGroup
 
+__all__ = [
+    "ENV_CACHE",
+    "ENV_SWITCH",
+    "FLAGS",
+    "NativeUnavailableError",
+    "build",
+    "cache_dir",
+    "core",
+    "enabled",
+    "load",
+]
+
 LOG = logging.getLogger(__name__)
+
+
+def _package_dir(name: str) -> Path:
+    spec = importlib.util.find_spec(name)
+    assert spec is not None and spec.submodule_search_locations, name
+    return Path(next(iter(spec.submodule_search_locations)))
+
+
 SOURCE = Path(__file__).with_name("cmp_loop.cc")
-#: -ffp-contract=off: no fused multiply-adds, so each product rounds as numpy's does.
-FLAGS = ("-O2", "-std=c++17", "-shared", "-fPIC", "-pthread", "-ffp-contract=off")
-#: Set to 0 to run the numpy loop (the reference path) even where the core builds.
-ENV_SWITCH = "CMPDB_NATIVE"
-#: Where the built library goes (default: $XDG_CACHE_HOME/cmpdb or ~/.cache/cmpdb).
-ENV_CACHE = "CMPDB_NATIVE_CACHE"
+#: The per-step CMP math, shared with cmpdb.runtime's compiled step: in the cmpdb package,
+#: found without importing it (a checkout and a wheel both hold it).
+HEADER = _package_dir("cmpdb") / "runtime" / "native" / "cmp_step.h"
 
 _lock = threading.Lock()
 _state: dict[str, object] = {}
-
-
-class NativeUnavailableError(RuntimeError):
-    """The core could not be built or loaded (the message says why)."""
-
-
-def enabled() -> bool:
-    """False where CMPDB_NATIVE asks for the numpy path (0, false, no, off)."""
-    return os.environ.get(ENV_SWITCH, "1").strip().lower() not in ("0", "false", "no", "off")
 
 
 def _mujoco_dir() -> Path:
@@ -60,60 +77,23 @@ def _library_file() -> Path:
     return found[-1]
 
 
-def cache_dir() -> Path:
-    if os.environ.get(ENV_CACHE):
-        return Path(os.environ[ENV_CACHE])
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "cmpdb" / "native"
-
-
-def _key(compiler: str, library: Path) -> str:
-    digest = hashlib.sha256(SOURCE.read_bytes())
-    for part in (mujoco.__version__, str(library), compiler, *FLAGS):
-        digest.update(part.encode())
-    return digest.hexdigest()[:16]
-
-
 def build() -> Path:
     """The built library's path, compiling it if the cache does not hold it yet."""
-    compiler = os.environ.get("CXX") or shutil.which("g++") or shutil.which("c++")
-    if not compiler:
-        raise NativeUnavailableError("no C++ compiler (g++ / c++ / $CXX) on PATH")
+    cxx = compiler()
     library = _library_file()
-    name = f"cmp_loop-{_key(compiler, library)}.so"
-    # A read-only cache (a container's home): the temporary folder, per user, instead.
-    for folder in (cache_dir(), Path(tempfile.gettempdir()) / f"cmpdb-native-{os.getuid()}"):
-        target = folder / name
-        if target.exists():
-            return target
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=".cmp_loop-", suffix=".so", dir=folder)
-        except OSError:
-            continue
-        os.close(fd)
-        break
-    else:
-        raise NativeUnavailableError(f"no writable folder for the build ({cache_dir()}, /tmp)")
+    if not HEADER.is_file():
+        raise NativeUnavailableError(f"no {HEADER.name} at {HEADER.parent}")
+    key = source_key((SOURCE, HEADER), (mujoco.__version__, str(library), cxx, *FLAGS))
     command = [
-        compiler,
+        cxx,
         *FLAGS,
         f"-I{_mujoco_dir() / 'include'}",
+        f"-I{HEADER.parent}",
         str(SOURCE),
-        "-o",
-        tmp,
         str(library),
         f"-Wl,-rpath,{library.parent}",
     ]
-    try:
-        done = subprocess.run(command, capture_output=True, text=True, timeout=300, check=False)
-        if done.returncode != 0:
-            raise NativeUnavailableError(f"{compiler} failed: {done.stderr.strip()[-2000:]}")
-        os.replace(tmp, target)  # atomic: a concurrent loader sees all of it or nothing
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return target
+    return build_library(f"cmp_loop-{key}.so", command)
 
 
 def load() -> ctypes.CDLL:

@@ -3,7 +3,8 @@
 // of B simulations, around mj_step1 / mj_step2, with no Python between the steps.
 //
 // Same arithmetic as the numpy path (server/learning/impedance.py, learning_signal.py), so the
-// two agree to rounding (tests/learning/test_native_core.py). Each simulation owns its MjData
+// two agree to rounding (tests/learning/test_native_core.py); the per-step CMP math is
+// cmpdb/runtime/native/cmp_step.h's, which the robot-side runtime's compiled step shares. Each simulation owns its MjData
 // and its weights, so simulations are independent: a thread runs whole simulations, step
 // after step, and no step waits for another simulation.
 //
@@ -11,6 +12,8 @@
 // mirrored there field by field.
 
 #include <mujoco/mujoco.h>
+
+#include "cmp_step.h"
 
 #include <atomic>
 #include <cmath>
@@ -58,39 +61,6 @@ struct CmpGroup {
   double* force_rec_n;       // (B, L)
   int* failed;               // (B,)
 };
-
-// x within +-limit, NaN left NaN (np.clip's result).
-inline double clip(double x, double limit) {
-  if (x < -limit) return -limit;
-  if (x > limit) return limit;
-  return x;
-}
-
-// y = A^-1 b for a 3x3 A by Gaussian elimination with partial pivoting (LAPACK gesv's
-// method, as numpy.linalg.solve uses): A and b are overwritten.
-void solve3(double A[3][3], double b[3], double y[3]) {
-  int order[3] = {0, 1, 2};
-  for (int c = 0; c < 3; ++c) {
-    int pivot = c;
-    for (int r = c + 1; r < 3; ++r) {
-      if (std::fabs(A[order[r]][c]) > std::fabs(A[order[pivot]][c])) pivot = r;
-    }
-    std::swap(order[c], order[pivot]);
-    const int rc = order[c];
-    for (int r = c + 1; r < 3; ++r) {
-      const int rr = order[r];
-      const double f = A[rr][c] / A[rc][c];
-      for (int j = c; j < 3; ++j) A[rr][j] -= f * A[rc][j];
-      b[rr] -= f * b[rc];
-    }
-  }
-  for (int c = 2; c >= 0; --c) {
-    const int rc = order[c];
-    double s = b[rc];
-    for (int j = c + 1; j < 3; ++j) s -= A[rc][j] * y[j];
-    y[c] = s / A[rc][c];
-  }
-}
 
 // |net contact force on the robot from the scene| during the last step [N] (contact.py).
 double contact_force_n(const CmpGroup& g, const mjData* d) {
@@ -173,9 +143,8 @@ void run_simulation(const CmpGroup& g, int b) {
       p_dot[i] = s;
       e[i] = p_d[3 * k + i] - p[i];
       e_dot[i] = p_dot_d[3 * k + i] - p_dot[i];
-      force[i] = g.kp_n_per_m * e[i] + g.kd_ns_per_m * e_dot[i];  // eq. 7's task force
-      signal[i] = g.alpha_t * e[i] + g.beta_t * e_dot[i];         // eq. 13's
     }
+    cmp::task_forces(e, e_dot, g.kp_n_per_m, g.kd_ns_per_m, g.alpha_t, g.beta_t, force, signal);
     if (g.ki != 0.0) {  // the acceleration of step k is not known before its torque
       for (int i = 0; i < 3; ++i) {
         const double e_ddot = p_ddot_d[3 * k + i] - (p_dot[i] - p_dot_prev[i]) / g.dt_s;
@@ -185,11 +154,9 @@ void run_simulation(const CmpGroup& g, int b) {
     }
     const double* psi = g.psi_n[b] + static_cast<size_t>(k) * N;
     for (int j = 0; j < M; ++j) {  // eq. 8 with w(k), then J^T f of both forces
-      double s = 0.0;
-      for (int n = 0; n < N; ++n) s += Wb[j * N + n] * psi[n];
-      tau_f[j] = s;
-      tau[j] = J[j] * force[0] + J[nv + j] * force[1] + J[2 * nv + j] * force[2] + tau_f[j];
-      eps[j] = J[j] * signal[0] + J[nv + j] * signal[1] + J[2 * nv + j] * signal[2];
+      tau_f[j] = cmp::tp_torque(Wb + j * N, psi, N);
+      tau[j] = cmp::jt(J.data(), nv, j, force) + tau_f[j];
+      eps[j] = cmp::jt(J.data(), nv, j, signal);
     }
     if (nullspace) {  // N tau_0 = tau_0 - J^T (J J^T + d I)^-1 J tau_0 (impedance.py)
       for (int j = 0; j < nv; ++j) {
@@ -197,25 +164,14 @@ void run_simulation(const CmpGroup& g, int b) {
         if (g.kq_nm_per_rad != 0.0) tau_0[j] = tau_0[j] + g.kq_nm_per_rad * (q0[j] - q[j]);
       }
       double A[3][3], rhs[3], y[3];
-      for (int r = 0; r < 3; ++r) {
-        double s = 0.0;
-        for (int j = 0; j < nv; ++j) s += J[r * nv + j] * tau_0[j];
-        rhs[r] = s;
-        for (int c = 0; c < 3; ++c) {
-          double a = 0.0;
-          for (int j = 0; j < nv; ++j) a += J[r * nv + j] * J[c * nv + j];
-          A[r][c] = a + (r == c ? g.pinv_damping_m2 : 0.0);
-        }
-      }
-      solve3(A, rhs, y);
-      for (int j = 0; j < nv; ++j) {
-        tau[j] = tau[j] + (tau_0[j] - (J[j] * y[0] + J[nv + j] * y[1] + J[2 * nv + j] * y[2]));
-      }
+      cmp::damped_gram(J.data(), nv, tau_0.data(), g.pinv_damping_m2, A, rhs);
+      cmp::solve3(A, rhs, y);
+      for (int j = 0; j < nv; ++j) tau[j] = tau[j] + (tau_0[j] - cmp::jt(J.data(), nv, j, y));
     }
     std::memcpy(g.p_rec_m + 3 * bk, p, sizeof(double) * 3);
     std::memcpy(g.q_rec_rad + bk * nv, q, sizeof(double) * nv);
     double* tau_applied = g.tau_rec_nm + bk * M;
-    for (int j = 0; j < M; ++j) tau_applied[j] = clip(tau[j], g.tau_max_nm[j]);  // as np.clip
+    for (int j = 0; j < M; ++j) tau_applied[j] = cmp::clip(tau[j], g.tau_max_nm[j]);  // as np.clip
     // The motors clamp ctrl to +-tau_max (ctrlrange, checked by the engine): the unclipped
     // command goes in, as in the numpy path. MuJoCo zeroes a non-finite ctrl (mjWARN_BADCTRL).
     std::memcpy(d->ctrl, tau.data(), sizeof(double) * M);
@@ -234,16 +190,9 @@ void run_simulation(const CmpGroup& g, int b) {
     }
     if (!g.learning) continue;
     const double* gain = g.step_gain[b] + static_cast<size_t>(k) * N;
-    for (int j = 0; j < M; ++j) {  // eq. 10: w(k+1) = w(k) + psi P(k+1) eps(k)
-      double e_j = eps[j];
-      // Anti-windup: none of the push a saturated motor cannot give.
-      if (g.anti_windup && std::fabs(tau[j]) > g.tau_max_nm[j] && e_j * tau[j] > 0.0) e_j = 0.0;
-      double* row = Wb + j * N;
-      for (int n = 0; n < N; ++n) row[n] += e_j * gain[n];
-      if (g.anti_windup) {  // no weight past its motor's limit
-        for (int n = 0; n < N; ++n) row[n] = clip(row[n], limit_w[j]);
-      }
-    }
+    // eq. 10: w(k+1) = w(k) + psi P(k+1) eps(k), with the anti-windup
+    cmp::update_weights(Wb, M, N, eps.data(), tau.data(), g.tau_max_nm, gain, g.anti_windup != 0,
+                        limit_w);
   }
   g.failed[b] = failed ? 1 : 0;
 }
