@@ -18,9 +18,13 @@ closed-form schedule from; it is stepped here because a robot's clock, not a pla
 which times come. The weights and Q carry over from one execution to the next, as in the
 learner.
 
-Each step runs a few numpy calls on arrays of M and N entries, and Python arithmetic on the
-3-vectors, whose numpy calls would cost more than their work: about 25 us for 7 joints and 30
-bases (``make bench``: ``runtime_step_us``).
+The numbers come from one of two paths. Where it builds, the compiled step (cmp_step.h, the
+header the exact engine's loop shares; compiled.py) computes them in one foreign call; else, or
+with ``native=False`` / CMPDB_NATIVE=0, a few numpy calls on arrays of M and N entries and
+Python arithmetic on the 3-vectors, whose numpy calls would cost more than their work. Both
+agree to rounding (tests/runtime/test_compiled.py); the checks, the time's location, the
+watchdog and the state around the numbers are this module's on both (``make bench``:
+``runtime_step_us``, ``runtime_step_us_numpy``).
 """
 
 from __future__ import annotations
@@ -32,7 +36,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from cmpdb.runtime.errors import WatchdogError, name_non_finite, name_shape, name_time
+from cmpdb.runtime import native as native_core
+from cmpdb.runtime.compiled import CompiledStep
+from cmpdb.runtime.errors import (
+    OVERFLOW,
+    WatchdogError,
+    name_non_finite,
+    name_shape,
+    name_time,
+)
 from cmpdb.runtime.export import read_export
 from cmpdb.runtime.gains import RuntimeGains
 from cmpdb.runtime.nullspace import damped_solve
@@ -60,6 +72,8 @@ class CmpRuntime:
     at the first step of each execution, where the engine's q_0 is too); ``covariance``
     Shape (N,): eq. 11's P to start from (default: P_0 of the gains), to carry a regression
     over from another process, as the learner carries it from one execution to the next.
+    ``native``: the compiled step (None: where it builds and CMPDB_NATIVE is not 0; True:
+    required, InvalidInputError where it is unavailable; False: numpy).
     """
 
     def __init__(
@@ -76,6 +90,7 @@ class CmpRuntime:
         max_error_m: float = DEFAULT_MAX_ERROR_M,
         q_rest_rad: ArrayLike | None = None,
         covariance: ArrayLike | None = None,
+        native: bool | None = None,
     ) -> None:
         limit = finite_array("tau_max_nm", tau_max_nm, (None,))
         if limit.size < 1 or np.any(limit <= 0.0):
@@ -117,7 +132,28 @@ class CmpRuntime:
         # before q_0 is known (the first step, q_0 = q) the spring adds 0; 0 q still carries a
         # NaN in q to the command's check
         self._first_coefficients = np.array([0.0, -gains.kn_nms_per_rad, 0.0])
+        self._compiled = self._compiled_step(native)
         self.new_execution()
+
+    def _compiled_step(self, native: bool | None) -> CompiledStep | None:
+        if native is False:
+            return None
+        lib = native_core.core(respect_switch=native is None)
+        if lib is None:
+            if native:
+                why = native_core.why_unavailable()
+                raise InvalidInputError("native", f"the compiled step is unavailable here: {why}")
+            return None
+        return CompiledStep(
+            lib,
+            self.reference,
+            self.gains,
+            W=self._W,
+            Q=self._Q,
+            tau_max_nm=self.tau_max_nm,
+            kq_q_rest_nm=self._posture[2],
+            decay=self._decay,
+        )
 
     @classmethod
     def from_export(
@@ -155,6 +191,8 @@ class CmpRuntime:
         self.e_p_m = 0.0  # eq. 14 so far: sum of ||e|| over the steps within the execution
         self.steps = 0  # steps within the execution (at most L)
         self.max_seen_error_m = 0.0
+        if self._compiled is not None:
+            self._compiled.p_dot_prev[:] = 0.0
 
     @property
     def state(self) -> str:
@@ -165,6 +203,11 @@ class CmpRuntime:
         if self._finished:
             return "finished"
         return "ready" if self._t_prev == -math.inf else "running"
+
+    @property
+    def runs_native(self) -> bool:
+        """Whether steps run the compiled step (else numpy)."""
+        return self._compiled is not None
 
     @property
     def n_steps(self) -> int:
@@ -228,6 +271,8 @@ class CmpRuntime:
         ref = self.reference
         k, f = ref.locate(t)
         within = k < ref.n_steps and (f == 0.0 or k + 1 < ref.n_steps)
+        if self._compiled is not None:
+            return self._step_compiled(t, k, f, within, (t_s, p, v, Jm, q, qd))
         if not within:  # past the last step: hold its position, the TP at s(t), no learning
             row = ref.desired[-1].tolist()
             row[3:] = [0.0] * 6
@@ -274,10 +319,7 @@ class CmpRuntime:
         if not math.isfinite(flat.dot(flat)):
             name_non_finite(t_s, p_m, p_dot_m_s, J, q_rad, q_dot_rad_s)
             if not np.all(np.isfinite(flat)):
-                raise DivergenceError(
-                    "the command of eq. 7 is not finite for finite inputs: they are beyond "
-                    "the range of float64 arithmetic"
-                )
+                raise DivergenceError(OVERFLOW)
         if error > self.max_error_m:  # also while holding after the end
             self._trip = WatchdogError(error, self.max_error_m, t)
             raise self._trip
@@ -285,11 +327,43 @@ class CmpRuntime:
         if self.learn and within:
             self._learn(k if f == 0.0 else -1, psi, eps, tau, saturated)
         # commit: nothing above changed the state before this point except the weights
-        self._t_prev = t
         self._p_dot_prev = (vx, vy, vz)
-        if self._q_rest is None and g.kq_nm_per_rad != 0.0:  # the engine's q_0
+        self._commit(t, q, within, error)
+        if saturated:  # what the motors apply (the engine's ctrlrange clamps the same)
+            return np.asarray(np.minimum(np.maximum(tau, self._neg_limit), self.tau_max_nm))
+        return tau
+
+    def _step_compiled(
+        self, t: float, k: int, f: float, within: bool, args: tuple[Any, ...]
+    ) -> FloatArray:
+        """``step``'s numbers by the compiled step: the same checks in the same order, and
+        the same state after it (it learns only where the numpy path would)."""
+        c = self._compiled
+        assert c is not None
+        try:
+            error = c.step(
+                t,
+                k,
+                f,
+                within,
+                args,
+                learn=self.learn,
+                spring_ready=self._q_rest is not None,
+                max_error_m=self.max_error_m,
+            )
+        except WatchdogError as trip:  # also while holding after the end
+            self._trip = trip
+            raise
+        self._commit(t, args[4], within, error)
+        return c.tau.copy()
+
+    def _commit(self, t: float, q: FloatArray, within: bool, error: float) -> None:
+        """The state after a step at ``t`` with ||e|| = ``error`` [m] (not p_dot's)."""
+        self._t_prev = t
+        kq = self.gains.kq_nm_per_rad
+        if self._q_rest is None and kq != 0.0:  # the engine's q_0
             self._q_rest = q.copy()
-            self._posture[2] = g.kq_nm_per_rad * self._q_rest
+            self._posture[2] = kq * self._q_rest
         if within:
             self.steps += 1
             self.e_p_m += error
@@ -297,9 +371,6 @@ class CmpRuntime:
                 self.max_seen_error_m = error
         else:
             self._finished = True
-        if saturated:  # what the motors apply (the engine's ctrlrange clamps the same)
-            return np.asarray(np.minimum(np.maximum(tau, self._neg_limit), self.tau_max_nm))
-        return tau
 
     def _posture_torque(self, q: FloatArray, qd: FloatArray) -> FloatArray:
         """tau_0 = -K_n q_dot + K_q (q_0 - q) [N m], which eq. 7 projects on the null space."""

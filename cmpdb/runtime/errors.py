@@ -9,6 +9,11 @@ import numpy as np
 
 from server.learning.errors import CmpError, InvalidInputError
 
+#: DivergenceError's message: a NaN or Inf command from finite inputs.
+OVERFLOW = (
+    "the command of eq. 7 is not finite for finite inputs: they are beyond the range of "
+    "float64 arithmetic"
+)
 #: The arguments of ``CmpRuntime.step`` in order, as errors name them.
 ARGUMENTS = ("t_s", "p_m", "p_dot_m_s", "J", "q_rad", "q_dot_rad_s")
 
