@@ -28,7 +28,15 @@ from server.learning.cxx import (
     source_key,
 )
 
-__all__ = ["HEADER", "NativeUnavailableError", "RuntimeArgs", "build", "core", "load"]
+__all__ = [
+    "HEADER",
+    "NativeUnavailableError",
+    "RuntimeArgs",
+    "build",
+    "compiler",
+    "core",
+    "load",
+]
 
 LOG = logging.getLogger(__name__)
 SOURCE = Path(__file__).with_name("cmp_runtime.cc")
