@@ -323,6 +323,29 @@ def test_serve_without_the_viewer_extra_starts_the_view_off() -> None:
     assert "live view: off, viser is not installed: pip install 'cmpdb[viewer]'" in done.stderr
 
 
+def test_the_native_sources_ship_with_their_packages() -> None:
+    # The compiled cores build on first use from their C++ sources (the exact engine's loop,
+    # the runtime's step and cmp_step.h, the header C++ robot loops include): a wheel without
+    # them would run numpy and leave a robot loop nothing to include.
+    data = PYPROJECT["tool"]["setuptools"]["package-data"]
+    sources = [
+        path
+        for package in PACKAGES
+        for pattern in ("*.cc", "*.h")
+        for path in sorted((ROOT / package).rglob(pattern))
+    ]
+    assert {"cmp_loop.cc", "cmp_runtime.cc", "cmp_step.h"} <= {path.name for path in sources}
+    for path in sources:
+        shipped = [
+            pattern
+            for package, patterns in data.items()
+            if path.is_relative_to(ROOT.joinpath(*package.split(".")))
+            for pattern in patterns
+            if path.relative_to(ROOT.joinpath(*package.split("."))).match(pattern)
+        ]
+        assert shipped, f"{path.relative_to(ROOT)}: add it to pyproject's package-data"
+
+
 def test_license_matches_pyproject() -> None:
     assert PYPROJECT["project"]["license"] == "MIT"
     assert PYPROJECT["project"]["license-files"] == ["LICENSE"]
