@@ -1,10 +1,15 @@
 """The robot-side runtime's cost per control step (cmpdb.runtime, issue 24).
 
-runtime_step_us: one ``CmpRuntime.step`` for 7 joints and 30 TP bases with learning on
-(eq. 7 with the null-space damping and posture spring, the TP's eq. 8, eq. 10-13 with the
-anti-windup), on the iiwa 14's gains; the inputs are those of a real execution, a 1 s reach
-of 14 cm that the engine ran in MuJoCo (its step log), so the numbers are an arm's.
-runtime_step_us_no_learning: the same with learning off (playing a TP).
+runtime_step_us: one ``CmpRuntime.step`` on its default path (the compiled step where it
+builds, issue 27) for 7 joints and 30 TP bases with learning on (eq. 7 with the null-space
+damping and posture spring, the TP's eq. 8, eq. 10-13 with the anti-windup), on the iiwa 14's
+gains; the inputs are those of a real execution, a 1 s reach of 14 cm that the engine ran in
+MuJoCo (its step log), so the numbers are an arm's. runtime_native: 1 where that default is
+the compiled step. runtime_step_us_numpy: the same step on the numpy path, in the same run;
+runtime_step_numpy_over_default: their ratio. runtime_step_us_call: the compiled step's one
+foreign call alone, inputs already in place (the rest of runtime_step_us is Python: checks,
+copies, the time's location, the commit).
+runtime_step_us_no_learning: the default path with learning off (playing a TP).
 runtime_step_us_median: the median block, with learning. runtime_step_us_wall: the best
 block in wall-clock time, with learning (what a loop sees when the host leaves it alone).
 
@@ -15,6 +20,7 @@ blocks (the undisturbed ones); the median says how much the load moved it.
 
 from __future__ import annotations
 
+import math
 import statistics
 import time
 
@@ -34,7 +40,7 @@ BLOCK = 200
 BLOCKS = 60
 
 
-def _inputs() -> tuple[CmpRuntime, CmpRuntime, list[tuple]]:
+def _inputs() -> tuple[list[CmpRuntime], list[tuple]]:
     robot = load_robot("iiwa14")
     params = learning_params(robot)
     (plan,) = plans_for(robot, [reach_dmp(robot, [0.14, 0.0, 0.0])])
@@ -58,11 +64,13 @@ def _inputs() -> tuple[CmpRuntime, CmpRuntime, list[tuple]]:
         lam=params.lam,
         anti_windup=True,
     )
-    runtimes = [
-        CmpRuntime(plan.dmp, tau_max_nm=robot.torque_limit_nm, gains=gains, learn=learn)
-        for learn in (True, False)
+    runtimes = [  # default with learning, default playing, numpy with learning
+        CmpRuntime(
+            plan.dmp, tau_max_nm=robot.torque_limit_nm, gains=gains, learn=learn, native=native
+        )
+        for learn, native in ((True, None), (False, None), (True, False))
     ]
-    return runtimes[0], runtimes[1], steps
+    return runtimes, steps
 
 
 def _block_us(runtime: CmpRuntime, steps: list[tuple], start: int) -> tuple[float, float]:
@@ -78,18 +86,48 @@ def _block_us(runtime: CmpRuntime, steps: list[tuple], start: int) -> tuple[floa
     return cpu / len(block) * 1e6, wall / len(block) * 1e6
 
 
+def _call_us(runtime: CmpRuntime, steps: list[tuple]) -> float:
+    """The compiled step's foreign call alone at step 100, inputs copied in once [us]."""
+    compiled = runtime._compiled
+    if compiled is None:
+        return math.nan
+    runtime.new_execution()
+    for args in steps[:100]:
+        runtime.step(*args)
+    t, p, p_dot, J, q, q_dot = steps[100]
+    for buffer, value in zip(
+        (compiled.p, compiled.p_dot, compiled.J, compiled.q, compiled.q_dot),
+        (p, p_dot, J, q, q_dot),
+        strict=True,
+    ):
+        buffer[...] = value
+    best = math.inf
+    for _ in range(BLOCKS):
+        began = time.process_time()
+        for _ in range(BLOCK):
+            compiled.run(100, 0.0, True, t, learn=True, spring_ready=True, max_error_m=0.1)
+        best = min(best, (time.process_time() - began) / BLOCK * 1e6)
+    return best
+
+
 def run() -> dict[str, float]:
-    learning, playing, steps = _inputs()
+    (learning, playing, numpy_learning), steps = _inputs()
     starts = list(range(0, len(steps) - BLOCK + 1, BLOCK))
-    with_learning, wall, without = [], [], []
-    for i in range(BLOCKS):  # the two kinds alternate: a burst of load hits both
+    with_learning, wall, without, numpy_us = [], [], [], []
+    for i in range(BLOCKS):  # the kinds alternate: a burst of load hits all of them
         start = starts[i % len(starts)]
         cpu_us, wall_us = _block_us(learning, steps, start)
         with_learning.append(cpu_us)
         wall.append(wall_us)
         without.append(_block_us(playing, steps, start)[0])
+        numpy_us.append(_block_us(numpy_learning, steps, start)[0])
+    step_us, step_numpy_us = min(with_learning), min(numpy_us)
     return {
-        "runtime_step_us": round(min(with_learning), 2),
+        "runtime_native": float(learning.runs_native),
+        "runtime_step_us": round(step_us, 2),
+        "runtime_step_us_numpy": round(step_numpy_us, 2),
+        "runtime_step_numpy_over_default": round(step_numpy_us / step_us, 2),
+        "runtime_step_us_call": round(_call_us(learning, steps), 2),
         "runtime_step_us_median": round(statistics.median(with_learning), 2),
         "runtime_step_us_wall": round(min(wall), 2),
         "runtime_step_us_no_learning": round(min(without), 2),
