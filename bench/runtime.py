@@ -27,6 +27,7 @@ import time
 import numpy as np
 
 from cmpdb.runtime import CmpRuntime, RuntimeGains
+from cmpdb.runtime.compiled import CompiledStep
 from server.learning.demos import reach_dmp
 from server.learning.params import learning_params
 from server.learning.rls import RecursiveRegression
@@ -88,8 +89,8 @@ def _block_us(runtime: CmpRuntime, steps: list[tuple], start: int) -> tuple[floa
 
 def _call_us(runtime: CmpRuntime, steps: list[tuple]) -> float:
     """The compiled step's foreign call alone at step 100, inputs copied in once [us]."""
-    compiled = runtime._compiled
-    if compiled is None:
+    compiled = runtime._core
+    if not isinstance(compiled, CompiledStep):
         return math.nan
     runtime.new_execution()
     for args in steps[:100]:

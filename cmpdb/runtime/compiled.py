@@ -118,11 +118,11 @@ class CompiledStep:
         learn: bool,
         spring_ready: bool,
         max_error_m: float,
-    ) -> float:
+    ) -> tuple[float, FloatArray]:
         """One step of CmpRuntime.step at (k, f) of ``Reference.locate``, ``args`` = (t_s, p,
         p_dot, J, q, q_dot) as given, all but t_s as float64 arrays of the right shapes.
-        Raises as the numpy path does; else ||e|| [m], the command in ``tau``, W and Q
-        stepped where learning."""
+        Raises as the numpy path does (WatchdogError past ``max_error_m``); else (||e|| [m],
+        the command clipped to the motors), W and Q stepped where ``learn``."""
         np.copyto(self.p, args[1])
         np.copyto(self.p_dot, args[2])
         np.copyto(self.J, args[3])
@@ -139,7 +139,11 @@ class CompiledStep:
             raise WatchdogError(error, max_error_m, t)
         if self._ki:
             np.copyto(self.p_dot_prev, args[2])
-        return error
+        return error, self.tau.copy()
+
+    def reset(self) -> None:
+        """A new execution: p_dot before its first step is 0 (the engine's: at rest)."""
+        self.p_dot_prev[:] = 0.0
 
     def run(
         self,

@@ -18,19 +18,17 @@ closed-form schedule from; it is stepped here because a robot's clock, not a pla
 which times come. The weights and Q carry over from one execution to the next, as in the
 learner.
 
-The numbers come from one of two paths. Where it builds, the compiled step (cmp_step.h, the
-header the exact engine's loop shares; compiled.py) computes them in one foreign call; else, or
-with ``native=False`` / CMPDB_NATIVE=0, a few numpy calls on arrays of M and N entries and
-Python arithmetic on the 3-vectors, whose numpy calls would cost more than their work. Both
-agree to rounding (tests/runtime/test_compiled.py); the checks, the time's location, the
-watchdog and the state around the numbers are this module's on both (``make bench``:
-``runtime_step_us``, ``runtime_step_us_numpy``).
+The numbers come from one of two paths with one interface: where it builds, the compiled
+step (compiled.py over cmp_step.h, the header the exact engine's loop shares) in one foreign
+call; else, or with ``native=False`` / CMPDB_NATIVE=0, numpy (numpy_step.py). Both agree to
+rounding (tests/runtime/test_compiled.py); the checks of shapes and times, the time's
+location, the watchdog's end and the state around the numbers are this module's on both
+(``make bench``: ``runtime_step_us``, ``runtime_step_us_numpy``).
 """
 
 from __future__ import annotations
 
 import math
-import operator
 from typing import Any
 
 import numpy as np
@@ -38,19 +36,13 @@ from numpy.typing import ArrayLike
 
 from cmpdb.runtime import native as native_core
 from cmpdb.runtime.compiled import CompiledStep
-from cmpdb.runtime.errors import (
-    OVERFLOW,
-    WatchdogError,
-    name_non_finite,
-    name_shape,
-    name_time,
-)
+from cmpdb.runtime.errors import WatchdogError, name_shape, name_time
 from cmpdb.runtime.export import read_export
 from cmpdb.runtime.gains import RuntimeGains
-from cmpdb.runtime.nullspace import damped_solve
+from cmpdb.runtime.numpy_step import NumpyStep
 from cmpdb.runtime.reference import Reference
 from server.learning.dmp import Dmp
-from server.learning.errors import DivergenceError, InvalidInputError
+from server.learning.errors import InvalidInputError
 from server.learning.rls import check_p0
 from server.learning.tp import ALPHA_S, TorquePrimitive
 from server.learning.validation import FloatArray, finite_array, positive
@@ -104,10 +96,7 @@ class CmpRuntime:
         self.max_error_m = positive("max_error_m", max_error_m)
         self.alpha_s = float(alpha_s)
         self.tau_max_nm = limit
-        self._neg_limit = -limit
-        self._limit_w = limit[:, None]  # (M, 1): no weight of joint j past its limit
-        self._neg_limit_w = -self._limit_w
-        self._W = np.array(w0, dtype=np.float64)  # (M, N), updated in place
+        self._W = np.array(w0, dtype=np.float64, order="C")  # (M, N), updated in place
         P = (
             np.full(N, gains.p0)
             if covariance is None
@@ -121,29 +110,27 @@ class CmpRuntime:
         self._fixed_q_rest = (
             None if q_rest_rad is None else finite_array("q_rest_rad", q_rest_rad, (M,))
         )
-        self._nullspace = gains.has_nullspace_term
-        # q and q_dot enter eq. 7 only through its null-space term: check them apart
-        self._screen_q = not self._nullspace or gains.kq_nm_per_rad == 0.0
-        self._limit_list = limit.tolist()
-        self._forces = np.empty((2, 3))  # eq. 7's and eq. 13's task-space forces [N]
-        # tau_0 = [-K_q, -K_n, 1] . [q; q_dot; K_q q_0]: one product instead of 3 ufuncs
+        # rows q, q_dot (the numpy step's scratch) and K_q q_0 of the posture spring
         self._posture = np.zeros((3, M))
-        self._posture_coefficients = np.array([-gains.kq_nm_per_rad, -gains.kn_nms_per_rad, 1.0])
-        # before q_0 is known (the first step, q_0 = q) the spring adds 0; 0 q still carries a
-        # NaN in q to the command's check
-        self._first_coefficients = np.array([0.0, -gains.kn_nms_per_rad, 0.0])
-        self._compiled = self._compiled_step(native)
+        self._core = self._numbers(native)
         self.new_execution()
 
-    def _compiled_step(self, native: bool | None) -> CompiledStep | None:
-        if native is False:
-            return None
-        lib = native_core.core(respect_switch=native is None)
+    def _numbers(self, native: bool | None) -> CompiledStep | NumpyStep:
+        """The step's numbers: compiled where it loads (``native`` as the constructor's)."""
+        lib = None if native is False else native_core.core(respect_switch=native is None)
+        if lib is None and native:
+            why = native_core.why_unavailable()
+            raise InvalidInputError("native", f"the compiled step is unavailable here: {why}")
         if lib is None:
-            if native:
-                why = native_core.why_unavailable()
-                raise InvalidInputError("native", f"the compiled step is unavailable here: {why}")
-            return None
+            return NumpyStep(
+                self.reference,
+                self.gains,
+                W=self._W,
+                Q=self._Q,
+                tau_max_nm=self.tau_max_nm,
+                posture=self._posture,
+                decay=self._decay,
+            )
         return CompiledStep(
             lib,
             self.reference,
@@ -182,7 +169,7 @@ class CmpRuntime:
     def new_execution(self) -> None:
         """Start the next execution at t = 0; the weights and covariances carry over."""
         self._t_prev = -math.inf
-        self._p_dot_prev = (0.0, 0.0, 0.0)  # the engine's p_dot before step 0: at rest
+        self._core.reset()  # the engine's p_dot before step 0: at rest
         self._q_rest = self._fixed_q_rest
         if self._q_rest is not None:
             self._posture[2] = self.gains.kq_nm_per_rad * self._q_rest
@@ -191,8 +178,6 @@ class CmpRuntime:
         self.e_p_m = 0.0  # eq. 14 so far: sum of ||e|| over the steps within the execution
         self.steps = 0  # steps within the execution (at most L)
         self.max_seen_error_m = 0.0
-        if self._compiled is not None:
-            self._compiled.p_dot_prev[:] = 0.0
 
     @property
     def state(self) -> str:
@@ -207,7 +192,7 @@ class CmpRuntime:
     @property
     def runs_native(self) -> bool:
         """Whether steps run the compiled step (else numpy)."""
-        return self._compiled is not None
+        return isinstance(self._core, CompiledStep)
 
     @property
     def n_steps(self) -> int:
@@ -271,91 +256,23 @@ class CmpRuntime:
         ref = self.reference
         k, f = ref.locate(t)
         within = k < ref.n_steps and (f == 0.0 or k + 1 < ref.n_steps)
-        if self._compiled is not None:
-            return self._step_compiled(t, k, f, within, (t_s, p, v, Jm, q, qd))
-        if not within:  # past the last step: hold its position, the TP at s(t), no learning
-            row = ref.desired[-1].tolist()
-            row[3:] = [0.0] * 6
-            psi_n, psi = ref.bases_at(t)
-        elif f == 0.0:
-            row = ref.desired[k].tolist()
-            psi_n, psi = ref.psi_normalized[k], ref.rls_psi[k]
-        else:
-            row = ref.desired_between(k, f).tolist()
-            psi_n, psi = ref.bases_at(t)
-        g = self.gains
-        px, py, pz = p.tolist()
-        vx, vy, vz = v.tolist()
-        ex, ey, ez = row[0] - px, row[1] - py, row[2] - pz
-        edx, edy, edz = row[3] - vx, row[4] - vy, row[5] - vz
-        if not math.isfinite(ex + ey + ez + edx + edy + edz):  # NaN or Inf in p or p_dot
-            name_non_finite(t_s, p_m, p_dot_m_s, J, q_rad, q_dot_rad_s)
-        error = math.sqrt(ex * ex + ey * ey + ez * ez)
-        kp, kd = g.kp_n_per_m, g.kd_ns_per_m
-        fx, fy, fz = kp * ex + kd * edx, kp * ey + kd * edy, kp * ez + kd * edz
-        if g.ki != 0.0:  # the acceleration of this step is not known before its torque
-            (ax, ay, az), (ux, uy, uz), rate = row[6:9], self._p_dot_prev, 1.0 / ref.dt_s
-            fx += g.ki * (ax - (vx - ux) * rate)
-            fy += g.ki * (ay - (vy - uy) * rate)
-            fz += g.ki * (az - (vz - uz) * rate)
-        tau_0 = None
-        if self._nullspace:  # N tau_0 = tau_0 - J^T (J J^T + d I)^-1 J tau_0
-            tau_0 = self._posture_torque(q, qd)
-            yx, yy, yz = damped_solve(Jm.dot(Jm.T).tolist(), Jm.dot(tau_0).tolist())
-            fx, fy, fz = fx - yx, fy - yy, fz - yz  # eq. 7's J^T folded into the force
-        if self._screen_q and not math.isfinite(float(q.dot(q)) + float(qd.dot(qd))):
-            name_non_finite(t_s, p_m, p_dot_m_s, J, q_rad, q_dot_rad_s)
-        a, b = g.alpha_t, g.beta_t
-        forces = self._forces
-        forces[0] = fx, fy, fz
-        forces[1] = a * ex + b * edx, a * ey + b * edy, a * ez + b * edz  # eq. 13's force
-        both = forces.dot(Jm)  # (2, M): J^T of eq. 7's force and of eq. 13's, one product
-        tau = both[0]
-        tau += self._W.dot(psi_n)  # eq. 8 with w(k)
-        if tau_0 is not None:
-            tau += tau_0
-        eps = both[1]
-        flat = both.reshape(-1)  # tau and eps
-        if not math.isfinite(flat.dot(flat)):
-            name_non_finite(t_s, p_m, p_dot_m_s, J, q_rad, q_dot_rad_s)
-            if not np.all(np.isfinite(flat)):
-                raise DivergenceError(OVERFLOW)
-        if error > self.max_error_m:  # also while holding after the end
-            self._trip = WatchdogError(error, self.max_error_m, t)
-            raise self._trip
-        saturated = any(map(operator.gt, map(abs, tau.tolist()), self._limit_list))
-        if self.learn and within:
-            self._learn(k if f == 0.0 else -1, psi, eps, tau, saturated)
-        # commit: nothing above changed the state before this point except the weights
-        self._p_dot_prev = (vx, vy, vz)
-        self._commit(t, q, within, error)
-        if saturated:  # what the motors apply (the engine's ctrlrange clamps the same)
-            return np.asarray(np.minimum(np.maximum(tau, self._neg_limit), self.tau_max_nm))
-        return tau
-
-    def _step_compiled(
-        self, t: float, k: int, f: float, within: bool, args: tuple[Any, ...]
-    ) -> FloatArray:
-        """``step``'s numbers by the compiled step: the same checks in the same order, and
-        the same state after it (it learns only where the numpy path would)."""
-        c = self._compiled
-        assert c is not None
         try:
-            error = c.step(
+            error, tau = self._core.step(
                 t,
                 k,
                 f,
                 within,
-                args,
+                (t_s, p, v, Jm, q, qd),
                 learn=self.learn,
                 spring_ready=self._q_rest is not None,
                 max_error_m=self.max_error_m,
             )
-        except WatchdogError as trip:  # also while holding after the end
+        except WatchdogError as trip:  # the step learned nothing; also while holding
             self._trip = trip
             raise
-        self._commit(t, args[4], within, error)
-        return c.tau.copy()
+        # commit: nothing above changed the state before this point except the weights
+        self._commit(t, q, within, error)
+        return tau
 
     def _commit(self, t: float, q: FloatArray, within: bool, error: float) -> None:
         """The state after a step at ``t`` with ||e|| = ``error`` [m] (not p_dot's)."""
@@ -371,31 +288,3 @@ class CmpRuntime:
                 self.max_seen_error_m = error
         else:
             self._finished = True
-
-    def _posture_torque(self, q: FloatArray, qd: FloatArray) -> FloatArray:
-        """tau_0 = -K_n q_dot + K_q (q_0 - q) [N m], which eq. 7 projects on the null space."""
-        if self.gains.kq_nm_per_rad == 0.0:
-            return np.asarray(-self.gains.kn_nms_per_rad * qd)
-        rows = self._posture
-        rows[0] = q
-        rows[1] = qd
-        if self._q_rest is None:  # once per execution; 0 x Inf is the NaN the check wants
-            with np.errstate(invalid="ignore"):
-                return np.asarray(self._first_coefficients.dot(rows))
-        return np.asarray(self._posture_coefficients.dot(rows))
-
-    def _learn(
-        self, k: int, psi: FloatArray, eps: FloatArray, tau: FloatArray, saturated: bool
-    ) -> None:
-        """Eq. 10-11 for step ``k`` (-1: off the grid) with the basis ``psi`` (0 where
-        inactive), after the anti-windup of the engine."""
-        g = self.gains
-        if g.anti_windup and saturated:  # none of the push a saturated motor cannot give
-            eps = np.where((np.abs(tau) > self.tau_max_nm) & (eps * tau > 0.0), 0.0, eps)
-        Q = self._Q
-        Q *= self._decay[k] if k >= 0 else np.where(psi > 0.0, g.lam, 1.0)
-        Q += psi
-        self._W += eps[:, None] * (psi / Q)  # eq. 10: w += psi P(k+1) eps
-        if g.anti_windup:  # no weight past its motor's limit
-            np.minimum(self._W, self._limit_w, out=self._W)
-            np.maximum(self._W, self._neg_limit_w, out=self._W)

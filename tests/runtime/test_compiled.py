@@ -133,7 +133,8 @@ def test_saturated_motors_agree(coman, reach, anti_windup) -> None:
     plan, inputs = reach
     w0 = np.outer(1.2 * coman.torque_limit_nm, np.ones(plan.n_basis))
     gains = _gains(coman, alpha_t=400.0, beta_t=40.0, anti_windup=anti_windup)
-    pair = _pair(coman, plan, gains=gains, w0_nm=w0)
+    # given column-major: the compiled step reads W row by row from the runtime's own copy
+    pair = _pair(coman, plan, gains=gains, w0_nm=np.asfortranarray(w0))
     _, commands = _drive(pair, plan, inputs, executions=2)
     limit = coman.torque_limit_nm
     assert np.any(np.abs(commands) == limit)  # clipped: the case is the one it is named for
