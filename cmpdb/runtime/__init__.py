@@ -9,7 +9,8 @@ control step, in the robot's own loop (docs/runtime.md).
     weights = runtime.w_nm  # learned during the execution
 
 numpy and the core's value types only (server.learning's DMP, bases and checks): no MuJoCo,
-no server, no database.
+no server, no database. The step's numbers run compiled where g++ builds cmp_step.h's core
+(cmpdb.runtime.native, no MuJoCo either), else in numpy; ``CmpRuntime(native=...)`` chooses.
 """
 
 from cmpdb.runtime.controller import DEFAULT_MAX_ERROR_M, CmpRuntime

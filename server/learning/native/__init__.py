@@ -53,7 +53,8 @@ LOG = logging.getLogger(__name__)
 
 def _package_dir(name: str) -> Path:
     spec = importlib.util.find_spec(name)
-    assert spec is not None and spec.submodule_search_locations, name
+    if spec is None or not spec.submodule_search_locations:  # build() then says it is missing
+        return Path(__file__).resolve().parents[3] / name
     return Path(next(iter(spec.submodule_search_locations)))
 
 
