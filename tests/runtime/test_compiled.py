@@ -190,8 +190,10 @@ def test_the_watchdog_trips_alike(coman, reach) -> None:
 def test_cmpdb_native_0_selects_numpy(coman, reach, monkeypatch) -> None:
     plan, _ = reach
     monkeypatch.setenv("CMPDB_NATIVE", "0")
-    runtime = CmpRuntime(plan.dmp, tau_max_nm=coman.torque_limit_nm, gains=_gains(coman))
-    assert not runtime.runs_native
+    kwargs = {"tau_max_nm": coman.torque_limit_nm, "gains": _gains(coman)}
+    assert not CmpRuntime(plan.dmp, **kwargs).runs_native
+    if _UNBUILT is None:  # asked for by name, it runs compiled all the same
+        assert CmpRuntime(plan.dmp, native=True, **kwargs).runs_native
 
 
 def test_native_true_where_unavailable_raises_and_none_falls_back(
