@@ -4,9 +4,9 @@
 //
 // Same arithmetic as the numpy path (server/learning/impedance.py, learning_signal.py), so the
 // two agree to rounding (tests/learning/test_native_core.py); the per-step CMP math is
-// cmpdb/runtime/native/cmp_step.h's, which the robot-side runtime's compiled step shares. Each simulation owns its MjData
-// and its weights, so simulations are independent: a thread runs whole simulations, step
-// after step, and no step waits for another simulation.
+// cmpdb/runtime/native/cmp_step.h's, which the robot-side runtime's compiled step shares.
+// Each simulation owns its MjData and its weights, so simulations are independent: a thread
+// runs whole simulations, step after step, and no step waits for another simulation.
 //
 // Built and loaded by server/learning/native/__init__.py (ctypes); the struct below is
 // mirrored there field by field.
@@ -171,7 +171,7 @@ void run_simulation(const CmpGroup& g, int b) {
     std::memcpy(g.p_rec_m + 3 * bk, p, sizeof(double) * 3);
     std::memcpy(g.q_rec_rad + bk * nv, q, sizeof(double) * nv);
     double* tau_applied = g.tau_rec_nm + bk * M;
-    for (int j = 0; j < M; ++j) tau_applied[j] = cmp::clip(tau[j], g.tau_max_nm[j]);  // as np.clip
+    for (int j = 0; j < M; ++j) tau_applied[j] = cmp::clip(tau[j], g.tau_max_nm[j]);
     // The motors clamp ctrl to +-tau_max (ctrlrange, checked by the engine): the unclipped
     // command goes in, as in the numpy path. MuJoCo zeroes a non-finite ctrl (mjWARN_BADCTRL).
     std::memcpy(d->ctrl, tau.data(), sizeof(double) * M);
