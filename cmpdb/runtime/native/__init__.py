@@ -129,6 +129,6 @@ def core(*, respect_switch: bool = True) -> ctypes.CDLL | None:
 
 def why_unavailable() -> str:
     """Why ``core()`` gave None (after it did)."""
-    if not enabled():
-        return "CMPDB_NATIVE=0"
-    return str(_state.get("why", "not loaded yet"))
+    if "why" in _state:
+        return str(_state["why"])
+    return "CMPDB_NATIVE=0" if not enabled() else "not loaded yet"
