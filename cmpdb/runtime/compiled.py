@@ -30,9 +30,10 @@ def _address(array: np.ndarray) -> int:
 
 
 class CompiledStep:
-    """The buffers and the call of one runtime. ``W`` Shape (M, N), ``Q`` Shape (N,),
-    ``tau_max_nm`` Shape (M,), ``kq_q_rest_nm`` Shape (M,) and ``decay`` Shape (L, N) are the
-    runtime's, read (and W, Q written) in place: they must stay the same arrays."""
+    """The buffers and the call of one runtime. ``W`` Shape (M, N), ``Q`` Shape (N,) and
+    ``kq_q_rest_nm`` Shape (M,) are the runtime's, read (W and Q written) in place: they must
+    stay the same arrays. ``tau_max_nm`` Shape (M,) and ``decay`` Shape (L, N) are read only
+    (copied where not contiguous)."""
 
     def __init__(
         self,
@@ -47,7 +48,7 @@ class CompiledStep:
         decay: FloatArray,
     ) -> None:
         M, N = W.shape
-        tau_max_nm = np.ascontiguousarray(tau_max_nm, dtype=np.float64)  # read only: a copy may do
+        tau_max_nm = np.ascontiguousarray(tau_max_nm, dtype=np.float64)
         self.p = np.zeros(3)
         self.p_dot = np.zeros(3)
         self.J = np.zeros((3, M))
