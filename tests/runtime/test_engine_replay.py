@@ -68,6 +68,22 @@ def test_the_runtime_computes_the_engines_torques_and_weights(name: str) -> None
     assert replayed.max_errors_m[0] < DEFAULT_MAX_ERROR_M / 5
 
 
+def test_the_same_with_the_gain_floor() -> None:
+    # The opt-in (docs/decisions/execution-gain-floor.md): the engine lifts its step gains, the
+    # runtime scales psi / Q by the same per-basis factor, formed before each execution. From
+    # P_0 the first execution is above the floor; the second is lifted. Measured: 4e-15 N m
+    # apart (torques and weights), the second execution's weights 0.21 N m from the plain ones.
+    robot = load_robot("coman_arm")
+    (plan,) = plans_for(robot, [reach_dmp(robot, [0.14, 0.0, 0.0])])
+    floored = engine_then_runtime(robot, plan, learning_params(robot, gain_floor=True))
+    worst = _assert_same(floored)
+    plain = engine_then_runtime(robot, plan, learning_params(robot))
+    assert floored.runtime.gains.gain_floor and not plain.runtime.gains.gain_floor
+    np.testing.assert_array_equal(floored.weights_nm[0], plain.weights_nm[0])
+    lifted = float(np.abs(floored.weights_nm[1] - plain.weights_nm[1]).max())
+    assert lifted > 1e3 * max(worst, 1e-12)  # N m: the floor acted, far above the agreement
+
+
 @pytest.mark.parametrize("anti_windup", [True, False])
 def test_the_same_at_saturated_motors(anti_windup: bool) -> None:
     # 10x the learning gains and 10 kg in the hand: eq. 7 + 8 ask for torques the motors
