@@ -36,8 +36,9 @@ class RuntimeGains:
     ``kq_nm_per_rad`` [N m/rad]. Eq. 13: ``alpha_t`` [N/m], ``beta_t`` [N s/m]. Eq. 11:
     forgetting factor ``lam`` and initial covariance ``p0``. ``anti_windup``: the engine's
     rule at saturated motors (docs/decisions/anti-windup.md); False is eq. 10 as written.
-    ``gain_floor``: the engine's floor of one execution's eq. 10 gain per basis at
-    K_p / alpha_t (docs/decisions/execution-gain-floor.md); False is eq. 10-11 as written."""
+    ``gain_floor`` (opt-in): the engine's floor of one execution's eq. 10 gain per basis at
+    K_p / alpha_t (docs/decisions/execution-gain-floor.md); False (the default) is eq. 10-11
+    as written."""
 
     kp_n_per_m: float
     kd_ns_per_m: float
@@ -49,7 +50,7 @@ class RuntimeGains:
     lam: float = LAMBDA
     p0: float = 1.0
     anti_windup: bool = True
-    gain_floor: bool = True
+    gain_floor: bool = False
 
     def __post_init__(self) -> None:
         positive("gains.kp_n_per_m", self.kp_n_per_m)

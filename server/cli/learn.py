@@ -16,6 +16,7 @@ from server.cli.remote.options import (
     ApiKeyOpt,
     ECOpt,
     FreeSpaceOpt,
+    GainFloorOpt,
     JsonOpt,
     MaxIterationsOpt,
     UrlOpt,
@@ -23,7 +24,7 @@ from server.cli.remote.options import (
 )
 
 _LOCAL_ONLY = ("robot", "offset", "duration", "mean_error_mm")
-_REMOTE_ONLY = ("init", "e_c", "free_space_only", "watch", "as_json")
+_REMOTE_ONLY = ("init", "e_c", "free_space_only", "gain_floor", "watch", "as_json")
 
 
 def learn(
@@ -35,6 +36,7 @@ def learn(
     ] = None,
     e_c: ECOpt = None,
     free_space_only: FreeSpaceOpt = False,
+    gain_floor: GainFloorOpt = False,
     watch: WatchOpt = False,
     robot: Annotated[str | None, typer.Option(help="Local: robot (default coman_arm).")] = None,
     offset: Annotated[
@@ -84,6 +86,7 @@ def learn(
         max_iterations=max_iterations,
         engine=engine,
         free_space_only=free_space_only,
+        gain_floor=gain_floor,
         watch=watch,
         url=url,
         api_key=api_key,

@@ -124,10 +124,6 @@ def movements() -> tuple[Movement, ...]:
         Movement("reach 1 s 2 cm", (0.0, 0.02, 0.0)),
         Movement("reach 1.5 s 25 cm", (0.0, -0.25, 0.0), duration_s=1.5),
         Movement("3-D 1 s up 10 cm", (0.0, 0.0, 0.10)),
-        # small upward reaches: on coman_arm, shoulder joints held by Coulomb friction
-        # (docs/decisions/execution-gain-floor.md)
-        Movement("3-D 1 s up 2 cm", (0.0, 0.0, 0.02)),
-        Movement("3-D 1 s up 5 cm", (0.0, 0.0, 0.05)),
         Movement("3-D 2 s down-out 12 cm", (0.07, -0.07, -0.07), duration_s=2.0),
         Movement("3-D 3 s slow 15 cm", (0.1, 0.05, 0.1), duration_s=3.0),
         Movement("arc 1 s via side", (0.14, 0.0, 0.0), via_m=(0.07, 0.06, 0.0)),

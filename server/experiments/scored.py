@@ -74,7 +74,7 @@ class ScoredEngine(PerStepEngine):
         backend: str = "batch",
         learn_in_contact: bool = True,
         anti_windup: bool = True,
-        gain_floor: bool = True,
+        gain_floor: bool = False,
     ) -> None:
         super().__init__(
             plant,

@@ -43,8 +43,9 @@ class LearningParams:
     deviation) stops at an execution's first step that ends touching the scene, so the TP learns
     only the free-space part (:class:`~server.learning.sim.engine.PerStepEngine`).
     ``anti_windup``: the engine's rule at saturated motors (on in the ``default`` preset,
-    off in ``paper``: eq. 10 as written). ``gain_floor``: the engine's floor of one
-    execution's eq. 10 gain at K_p / alpha_t (on in ``default``, off in ``paper``).
+    off in ``paper``: eq. 10 as written). ``gain_floor`` (opt-in, a deviation; off in every
+    preset): the engine's floor of one execution's eq. 10 gain at K_p / alpha_t
+    (docs/decisions/execution-gain-floor.md).
     """
 
     engine: str
@@ -54,7 +55,7 @@ class LearningParams:
     p0: float = PAPER_P0
     learn_in_contact: bool = True
     anti_windup: bool = True
-    gain_floor: bool = True
+    gain_floor: bool = False
 
     def __post_init__(self) -> None:
         LearningGains(self.alpha_t, self.beta_t)  # validates both
@@ -97,9 +98,6 @@ LAMBDA_BY_PRESET = {"default": DEFAULT_LAMBDA, "paper": LAMBDA}
 #: The engine's anti-windup: on by default (it acts only at a saturated motor), off in the
 #: paper's preset, which runs eq. 10 as written.
 ANTI_WINDUP_BY_PRESET = {"default": True, "paper": False}
-#: The engine's floor of one execution's eq. 10 gain (K_p / alpha_t): on by default, off in
-#: the paper's preset (docs/decisions/execution-gain-floor.md).
-GAIN_FLOOR_BY_PRESET = {"default": True, "paper": False}
 
 
 def learning_params(
@@ -139,7 +137,7 @@ def learning_params(
         p0=PAPER_P0 if p0 is None else p0,
         learn_in_contact=True if learn_in_contact is None else learn_in_contact,
         anti_windup=ANTI_WINDUP_BY_PRESET[preset] if anti_windup is None else anti_windup,
-        gain_floor=GAIN_FLOOR_BY_PRESET[preset] if gain_floor is None else gain_floor,
+        gain_floor=bool(gain_floor),  # opt-in: no preset turns it on
     )
 
 

@@ -101,12 +101,13 @@ def test_expand_prints_its_job_and_watches_it(
     queries.write_text("[[0.1, 0], [0, 0.1]]")
     batched = remote.run(
         "expand", "--robot", "coman_arm", "--queries-file", str(queries), "--batch-size", "2",
-        "--free-space-only", "--json",
+        "--free-space-only", "--gain-floor", "--json",
     )  # fmt: skip
     batched_id = json.loads(batched.stdout)["id"]
     finished = json.loads(remote.run("jobs", "watch", str(batched_id), "--json").stdout)
     assert finished["params"]["batch_size"] == 2
     assert finished["params"]["learn_in_contact"] is False  # the opt-in, as the job's setting
+    assert finished["params"]["gain_floor"] is True  # the other opt-in, the same way
     assert [r["outcome"] != "failed" for r in finished["query_results"]] == [True, True]
     none = remote.run("expand", "--robot", "coman_arm")
     assert failed_cleanly(none) and "--query" in none.output
@@ -139,6 +140,8 @@ def test_cancel_then_resume_a_job(remote: Remote, learned: tuple[int, str]) -> N
 def test_learn_options_of_the_other_mode_are_refused(remote: Remote) -> None:
     result = remote.run("learn", "--init", "zero")
     assert failed_cleanly(result) and "--init need --cmp" in result.output
+    result = remote.run("learn", "--gain-floor")  # the opt-in is a job's option
+    assert failed_cleanly(result) and "--gain-floor need --cmp" in result.output
     result = remote.run("learn", "--cmp", "1", "--offset", "0.1", "0", "0")
     assert failed_cleanly(result) and "--offset" in result.output
 

@@ -61,6 +61,7 @@ def test_learning_settings_are_taken_and_stored(jobs_api: TestClient) -> None:
     assert gains["learning_lambda"] == paper.lam == 0.995
     assert gains["kp_n_per_m"] == robot.gains["low"].kp_n_per_m
     assert "learning_in_contact" not in gains  # learned as the paper does: on every step
+    assert "learning_gain_floor" not in gains  # and with eq. 10-11 as written
 
 
 def test_learning_only_in_free_space_is_recorded(jobs_api: TestClient) -> None:
@@ -74,6 +75,19 @@ def test_learning_only_in_free_space_is_recorded(jobs_api: TestClient) -> None:
     assert done["params"]["learn_in_contact"] is False
     cmp = jobs_api.get(f"/api/v1/cmps/{created.json()['id']}").json()
     assert cmp["gains"]["learning_in_contact"] == 0
+
+
+def test_the_gain_floor_is_recorded(jobs_api: TestClient) -> None:
+    """The opt-in ``gain_floor: true`` is kept with the job and marks the TP it made."""
+    created = jobs_api.post("/api/v1/cmps", json=reach_body((0.0, 0.0, 0.05), "gain floor"))
+    body = {"type": "learn", "cmp_id": created.json()["id"], "gain_floor": True}
+    accepted = jobs_api.post("/api/v1/jobs", json=body)
+    assert accepted.status_code == 202, accepted.text
+    done = wait_for(jobs_api, accepted.json()["id"], finished)
+    assert done["status"] == "succeeded", done["failure_reason"]
+    assert done["params"]["gain_floor"] is True
+    cmp = jobs_api.get(f"/api/v1/cmps/{created.json()['id']}").json()
+    assert cmp["gains"]["learning_gain_floor"] == 1
 
 
 @pytest.mark.parametrize(

@@ -33,7 +33,7 @@ OPTIONS: dict[str, Any] = {
     "p0": 2.0,
     "learn_in_contact": False,
     "anti_windup": True,  # the paper preset's is False: the option overrides it
-    "gain_floor": True,  # the same
+    "gain_floor": True,  # opt-in: no preset turns it on
 }
 JOBS = [
     (LearnJobCreate, {"type": "learn", "cmp_id": 1, "init": "zero"}),
@@ -96,6 +96,7 @@ def test_the_job_learns_with_the_options_it_was_given() -> None:
 def test_options_left_out_take_the_defaults() -> None:
     learning = job_learning_params(load_robot("coman_arm"), JobLearningOptions())
     assert learning.engine == "exact" and learning.learn_in_contact and learning.anti_windup
+    assert not learning.gain_floor  # the opt-in: eq. 10-11 as written unless asked
     config = JobLearningOptions().learning_config(500, learning, done=DEFAULT_MAX_ITERATIONS)
     assert config.mean_error_m == DEFAULT_MEAN_ERROR_M
     assert config.max_iterations == 1  # a resumed job that used them all still runs one

@@ -224,6 +224,8 @@ def test_a_record_without_the_rule_learned_with_eq_10_as_written() -> None:
     }
     assert RuntimeGains.from_record(record).anti_windup is False
     assert RuntimeGains.from_record({**record, "learning_anti_windup": 1.0}).anti_windup
+    assert RuntimeGains.from_record(record).gain_floor is False  # the opt-in: only when marked
+    assert RuntimeGains.from_record({**record, "learning_gain_floor": 1.0}).gain_floor
     with pytest.raises(InvalidInputError) as caught:
         RuntimeGains.from_record({k: v for k, v in record.items() if k != "kp_n_per_m"})
     assert caught.value.field == "gains.kp_n_per_m"

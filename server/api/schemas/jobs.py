@@ -58,11 +58,12 @@ AntiWindup = Annotated[
 GainFloor = Annotated[
     bool | None,
     Field(
-        description="The engine's floor of one execution's eq. 10 gain. true (the default "
-        "preset's; a deviation that acts once eq. 11 has averaged over past executions): each "
-        "basis's gains summed over an execution are lifted to at least K_p / alpha_t, so an "
-        "execution still moves the TP by the impedance's own torque at the error. false (the "
-        "paper preset's): eq. 10-11 as written.",
+        description="Opt-in, a deviation: the engine's floor of one execution's eq. 10 gain. "
+        "true: each basis's gains summed over an execution are lifted to at least K_p / "
+        "alpha_t, so an execution still moves the TP by the impedance's own torque at the "
+        "error once eq. 11 has averaged over past executions (small reaches held by joint "
+        "friction converge; docs/decisions/execution-gain-floor.md). false or absent (every "
+        "preset's): eq. 10-11 as written.",
     ),
 ]
 EC = Annotated[

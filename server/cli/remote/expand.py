@@ -12,6 +12,7 @@ from server.cli.remote.options import (
     ApiKeyOpt,
     ECOpt,
     FreeSpaceOpt,
+    GainFloorOpt,
     JsonOpt,
     QueriesOpt,
     UrlOpt,
@@ -39,6 +40,7 @@ def expand(
         ),
     ] = None,
     free_space_only: FreeSpaceOpt = False,
+    gain_floor: GainFloorOpt = False,
     watch: WatchOpt = False,
     url: UrlOpt = None,
     api_key: ApiKeyOpt = None,
@@ -50,4 +52,5 @@ def expand(
     options = {"e_c": e_c, "max_iterations": max_iterations, "engine": engine}
     options["batch_size"] = batch_size
     options["learn_in_contact"] = False if free_space_only else None
+    options["gain_floor"] = True if gain_floor else None
     submit(body, options, watch=watch, url=url, api_key=api_key, as_json=as_json)

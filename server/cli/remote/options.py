@@ -39,3 +39,11 @@ FreeSpaceOpt = Annotated[
         "learn_in_contact false; default: the paper's, learning on every step)."
     ),
 ]
+GainFloorOpt = Annotated[
+    bool,
+    typer.Option(
+        help="Floor each basis's eq. 10 gain over an execution at K_p / alpha_t (the opt-in "
+        "gain_floor true, a deviation: small reaches held by joint friction converge; default: "
+        "the paper's eq. 10-11 as written)."
+    ),
+]

@@ -67,11 +67,11 @@ class PerStepEngine:
     integrate torque that will never be applied (docs/decisions/anti-windup.md). Without
     saturation it is the paper's method, bit for bit; False: eq. 10 as written, always.
 
-    ``gain_floor`` True (the default; a deviation that acts only once eq. 11 has averaged
-    over past executions): eq. 10's gains of each basis summed over an execution are lifted
+    ``gain_floor`` True (opt-in, a deviation; it acts once eq. 11 has averaged over past
+    executions): eq. 10's gains of each basis summed over an execution are lifted
     to at least K_p / alpha_t (``rls.execution_gain_scale``), so that one execution still
     moves the TP by the impedance's own torque at the error
-    (docs/decisions/execution-gain-floor.md). False: eq. 10-11 as written.
+    (docs/decisions/execution-gain-floor.md). False (the default): eq. 10-11 as written.
 
     ``step_log``: record every step's observation and command there (``sim/step_log.py``;
     off by default, and the loop's code is the same either way).
@@ -90,7 +90,7 @@ class PerStepEngine:
         backend: str = "batch",
         learn_in_contact: bool = True,
         anti_windup: bool = True,
-        gain_floor: bool = True,
+        gain_floor: bool = False,
         step_log: StepLog | None = None,
         native: bool | None = None,
     ) -> None:

@@ -21,7 +21,7 @@ def make_engine(
     nthread: int = 1,
     learn_in_contact: bool = True,
     anti_windup: bool = True,
-    gain_floor: bool = True,
+    gain_floor: bool = False,
 ) -> PerStepEngine:
     """The engine ``engine`` on the robot with ``gains`` (default: its low preset);
     ``learn_in_contact`` False: the opt-in of :class:`PerStepEngine`; ``anti_windup``: its
