@@ -121,12 +121,7 @@ def test_the_acceleration_term_and_posture_spring_agree(coman) -> None:
     spring toward the start posture), which no preset of coman_arm has."""
     gains = replace(coman.gains["low"], ki=2.0, kq_nm_per_rad=5.0)
     plans = plans_for(coman, [reach_dmp(coman, o) for o in reach_offsets_m(8)[[1, 5]]])
-    # Without the gain floor: with it these gains drive the weights into the motor limits, where
-    # rounding grows to 6e-9. The floor lives in the step gains both loops are given.
-    runs = _learning_runs(
-        coman, plans, [True, True], _zeros(coman, plans), 3, gains=gains, gain_floor=False
-    )
-    _assert_agree(*runs)
+    _assert_agree(*_learning_runs(coman, plans, [True, True], _zeros(coman, plans), 3, gains=gains))
 
 
 @pytest.mark.parametrize("anti_windup", [True, False])

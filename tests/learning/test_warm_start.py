@@ -97,9 +97,7 @@ def test_warm_start_p0_scales_p0_by_the_ratio_down_to_the_stationary_floor(reach
 def test_learn_starts_from_the_given_p0(coman, reach_plan) -> None:
     config = LearningConfig(max_iterations=2)
     M = coman.dof
-    # eq. 10-11 as written: the gain floor would lift the certain start's gains (it is what
-    # it is for, docs/decisions/execution-gain-floor.md); this checks that P_0 arrives
-    with make_engine(coman, gain_floor=False) as engine:
+    with make_engine(coman) as engine:
         (default,) = learn(engine, [reach_plan], config=config)
         (ratio_one,) = learn(
             engine, [reach_plan], config=config, initial_p0=[warm_start_p0(1.0, config, reach_plan)]
