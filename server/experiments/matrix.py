@@ -205,14 +205,19 @@ def run_matrix(
     config: LearningConfig | None = None,
     nthread: int = 1,
     iter_callback: Callable[[int, int, IterationLog], None] | None = None,
+    gain_floor: bool = False,
 ) -> list[MatrixRow]:
-    """Learn every movement from a zero TP; movements of one payload share a batch."""
+    """Learn every movement from a zero TP; movements of one payload share a batch.
+    ``gain_floor``: the engine's opt-in floor of one execution's eq. 10 gain (False: the
+    paper's eq. 10-11; docs/decisions/execution-gain-floor.md)."""
     chosen = tuple(selection) if selection is not None else movements()
     rows: dict[int, MatrixRow] = {}
     for payload in sorted({m.payload_kg for m in chosen}):
         members = [i for i, m in enumerate(chosen) if m.payload_kg == payload]
         plans = [chosen[i].plan(robot) for i in members]
-        with make_engine(robot, engine, payload_kg=payload, nthread=nthread) as sim:
+        with make_engine(
+            robot, engine, payload_kg=payload, nthread=nthread, gain_floor=gain_floor
+        ) as sim:
             results = learn(sim, plans, config=config, iter_callback=iter_callback)
         for i, result in zip(members, results, strict=True):
             rows[i] = MatrixRow(chosen[i], result)
