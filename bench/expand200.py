@@ -13,6 +13,10 @@ stored before the round, on a fresh database): the same figures as ``expand200_b
 and ``expand200_batched_speedup``, the sequential wall time over the batched one, both
 measured in this run.
 
+Then the sequential job runs once more with the opt-in ``gain_floor: true`` in its params
+(the floor of one execution's eq. 10 gain, docs/decisions/execution-gain-floor.md; the other
+runs are the paper's eq. 10-11): the same figures as ``expand200_gain_floor_*``.
+
 Last, the sequential job runs once more as the code ran before the compiled core (issue 27):
 the numpy per-step loop (CMPDB_NATIVE=0), the GPR likelihood evaluated through sklearn's
 kernel objects (``hyper.KernelObjectLikelihood``) and every learned row loaded again for each
@@ -59,8 +63,9 @@ def queries(n: int = N_QUERIES, seed: int = 200) -> list[list[float]]:
     return np.column_stack([radius * np.cos(angle), radius * np.sin(angle)]).round(4).tolist()
 
 
-def _expand_job(batch_size: int) -> dict[str, float]:
-    """One expand job of the N_QUERIES queries on a fresh database: its figures."""
+def _expand_job(batch_size: int, *, gain_floor: bool = False) -> dict[str, float]:
+    """One expand job of the N_QUERIES queries on a fresh database: its figures.
+    ``gain_floor``: the job's opt-in option of that name (False: left out, the default)."""
     with tempfile.TemporaryDirectory(prefix="cmpdb-bench-expand-") as tmp:
         database = Database.connect(f"sqlite:///{Path(tmp) / 'expand.sqlite3'}")
         try:
@@ -72,6 +77,8 @@ def _expand_job(batch_size: int) -> dict[str, float]:
                     "queries": queries(),
                     "batch_size": batch_size,
                 }
+                if gain_floor:
+                    params["gain_floor"] = True
                 job_id = create_job(session, type="expand", params=params).id
             started = time.perf_counter()
             status = run_job(database, job_id)
@@ -127,10 +134,12 @@ def _as_before_the_compiled_core() -> Iterator[None]:
 def run() -> dict[str, float]:
     sequential = _expand_job(batch_size=1)
     batched = _expand_job(batch_size=BATCH_SIZE)
+    floored = _expand_job(batch_size=1, gain_floor=True)
     with _as_before_the_compiled_core():
         before = _expand_job(batch_size=1)
     figures = {f"expand200_{key}": value for key, value in sequential.items()}
     figures |= {f"expand200_batched_{key}": value for key, value in batched.items()}
+    figures |= {f"expand200_gain_floor_{key}": value for key, value in floored.items()}
     figures |= {f"expand200_before_{key}": value for key, value in before.items()}
     figures["expand200_batched_speedup"] = sequential["s"] / batched["s"]
     figures["expand200_speedup"] = before["s"] / sequential["s"]
