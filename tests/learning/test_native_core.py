@@ -124,6 +124,17 @@ def test_the_acceleration_term_and_posture_spring_agree(coman) -> None:
     _assert_agree(*_learning_runs(coman, plans, [True, True], _zeros(coman, plans), 3, gains=gains))
 
 
+def test_the_gain_floor_agrees(coman) -> None:
+    """The opt-in floor of one execution's eq. 10 gain (docs/decisions/execution-gain-floor.md)
+    is in the step gains both loops are given; from P_0 it acts from the second execution."""
+    plans = plans_for(coman, [reach_dmp(coman, o) for o in reach_offsets_m(8)[[1, 5]]])
+    floored = _learning_runs(coman, plans, [True, True], _zeros(coman, plans), 3, gain_floor=True)
+    _assert_agree(*floored)
+    plain = _learning_runs(coman, plans, [True, True], _zeros(coman, plans), 3)
+    lifted = np.abs(floored[1][-1][1][0] - plain[1][-1][1][0]).max()
+    assert lifted > 0.01  # N m: the floor acted (measured 0.20; the loops 6e-14 apart)
+
+
 @pytest.mark.parametrize("anti_windup", [True, False])
 def test_saturated_motors_agree_with_and_without_anti_windup(coman, anti_windup) -> None:
     """Stiff gains and large learning gains drive the motors into their limits: the windup
