@@ -184,10 +184,10 @@ def fixed_deviations(report: AllReport) -> list[str]:
         "sigma_n^2) / (s^2 + sigma_n^2) the share of the prior variance GPR leaves at the "
         "query (1 far from the examples), clamped per basis at the covariance eq. 11 settles "
         "at when the movement is learned for ever; the paper starts every TP from P_0.",
-        "One execution's eq. 10 gain per basis (psi P summed over the execution) is lifted to "
-        "at least K_p / alpha_t, so that an execution still moves the TP by the impedance's "
-        "torque at the error once eq. 11 has averaged over past executions; the paper runs "
-        "eq. 10-11 as written.",
+        "Opt-in, off in this run: a job's gain_floor true lifts one execution's eq. 10 gain "
+        "per basis (psi P summed over the execution) to at least K_p / alpha_t, so that an "
+        "execution still moves the TP by the impedance's torque at the error once eq. 11 has "
+        "averaged over past executions; this run, as the paper, uses eq. 10-11 as written.",
         "K_n's sign is explicit, K_q is added (iiwa14 only), J^+ is damped (1e-6 m^2), K_i = 0.",
     ]
     if order is not None:
