@@ -118,8 +118,11 @@ def test_expand_prints_its_job_and_watches_it(
 
 def test_cancel_then_resume_a_job(remote: Remote, learned: tuple[int, str]) -> None:
     first, second = _create_cmp(remote, "busy"), _create_cmp(remote, "queued", (0.0, 0.1))
-    # An e_c no execution meets: the one worker is busy for a while, the next job waits.
-    busy = json.loads(remote.run("learn", "--cmp", str(first), "--e-c", "1e-9", "--json").stdout)
+    # An e_c no execution meets: the one worker is busy for a while, the next job waits. On
+    # the numpy reference loop, for 100 executions: the compiled loop ends 15 in ~0.1 s, before
+    # the cancel below arrives (measured: 2 of 3 runs failed so).
+    busy_args = ("--cmp", str(first), "--e-c", "1e-9", "--engine", "reference")
+    busy = json.loads(remote.run("learn", *busy_args, "--max-iterations", "100", "--json").stdout)
     queued = json.loads(remote.run("learn", "--cmp", str(second), "--json").stdout)
     cancelled = remote.run("jobs", "cancel", str(queued["id"]))
     assert cancelled.exit_code == 0 and "cancelled" in cancelled.output, cancelled.output
