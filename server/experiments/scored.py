@@ -153,6 +153,11 @@ def execute_once(
     return record
 
 
+#: The coarse scan of log10 of the stiff factor: 2^3 equal intervals (half a decade on
+#: [-2, 2]), the points of the first 3 halvings of a bisection over the whole range.
+SCAN_HALVINGS = 3
+
+
 def match_stiff_to_error(
     robot: Robot,
     plan: ExecutionPlan,
@@ -164,9 +169,19 @@ def match_stiff_to_error(
     bisections: int = 14,
 ) -> tuple[float, ScoredRecord]:
     """The stiff preset scaled (:func:`scaled_stiff`) so that its zero-TP execution's mean
-    error over the window equals ``target_mean_error_m``: bisection on log10 of the factor
-    (the error falls as the gains rise). Returns (factor, that execution); at a range end
-    when the target lies outside it."""
+    error over the window equals ``target_mean_error_m``. Returns (factor, that execution):
+    the lowest factor of a coarse scan of log10 f (SCAN_HALVINGS) that meets the target,
+    refined by bisection against the scan point below it, to (range) / 2^bisections in log10
+    f. Where the lowest meets it, that; where none does, the scan's point of least error.
+
+    why: the error falls as the gains rise only while the 1 ms loop stays well damped. Near
+    the top of the range it can rise again, and there it hangs on rounding: iiwa14's hammer at
+    K_p x 100 (4.5e6 N/m) tracked at 2.43 mm on the numpy loop and at 0.15 mm on the compiled
+    one, which agree to 1e-14 at the factor that matches (2.1). A bisection over the whole
+    range that starts from that end reported "not matched" on one loop and matched on the
+    other. The scan's points are points of that bisection's grid, so where the error does
+    fall monotonically the result is the same.
+    """
     zero = plan.zero_tp(robot.dof)
 
     def run(log_factor: float) -> ScoredRecord:
@@ -176,12 +191,20 @@ def match_stiff_to_error(
     def error(record: ScoredRecord) -> float:
         return record.mean_error_m if record.is_finite() else np.inf
 
-    lo, hi = log10_range
-    if error(run(hi)) > target_mean_error_m:
-        return 10.0**hi, run(hi)
-    if error(run(lo)) <= target_mean_error_m:
-        return 10.0**lo, run(lo)
-    for _ in range(bisections):
+    scan = np.linspace(log10_range[0], log10_range[1], 2**SCAN_HALVINGS + 1)
+    scanned: list[tuple[float, ScoredRecord]] = []
+    for log_factor in scan:
+        record = run(float(log_factor))
+        scanned.append((float(log_factor), record))
+        if error(record) <= target_mean_error_m:
+            break
+    else:  # no factor reaches the target error: the closest the scan came
+        log_factor, record = min(scanned, key=lambda item: error(item[1]))
+        return 10.0**log_factor, record
+    if len(scanned) == 1:
+        return 10.0 ** scan[0], scanned[0][1]
+    lo, hi = scanned[-2][0], scanned[-1][0]
+    for _ in range(max(bisections - SCAN_HALVINGS, 0)):  # the scan did the first halvings
         mid = 0.5 * (lo + hi)
         if error(run(mid)) <= target_mean_error_m:
             hi = mid
