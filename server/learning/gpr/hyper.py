@@ -97,8 +97,8 @@ class SharedLikelihood:
     Shape (K,), log n^2) for fixed normalised ``X`` Shape (n, K) and ``Y`` Shape (n, P).
 
     Calling it returns (-inf, zeros) where K is not positive definite. Agrees with
-    ``kernel_log_marginal_likelihood`` to rounding (tests/learning/test_generalize.py); 3-7x
-    faster for the n <= 256 examples a fit uses (``python -m bench gpr``).
+    ``kernel_log_marginal_likelihood`` to rounding (tests/learning/test_generalize.py); 2.7-9.5x
+    faster at n = 6-199 (docs/decisions/gpr-outputs.md).
     """
 
     def __init__(self, X: FloatArray, Y: FloatArray) -> None:
