@@ -191,6 +191,16 @@ def e_p_series(session: Session, *, job_id: int) -> list[float]:
     return [float(v) for v in session.scalars(statement).all()]
 
 
+def learned_series(session: Session, *, job_id: int) -> list[bool]:
+    """Whether eq. 10-11 ran during each execution of the job, in order (``e_p_series``'s)."""
+    statement = (
+        select(JobIterationRecord.trajectory)
+        .where(JobIterationRecord.job_id == job_id)
+        .order_by(JobIterationRecord.iteration)
+    )
+    return [bool((t or {}).get("learned", True)) for t in session.scalars(statement).all()]
+
+
 def e_p_series_of(session: Session, *, job_ids: Sequence[int]) -> dict[int, list[float]]:
     """``e_p_series`` of each job, in one query (a page of jobs: not one query per job)."""
     series: dict[int, list[float]] = {job_id: [] for job_id in job_ids}

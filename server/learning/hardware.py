@@ -3,10 +3,10 @@ executions that a robot reports, and eq. 10-11 over a reported execution.
 
 The simulated learner (``learner.learn``) runs its executions itself. On hardware the
 robot runs them and posts each one's log; the service then decides, execution by
-execution, with the same rule: a learning execution within ``check_below`` x e_c has its
-end TP executed once with the weights fixed, and that check ends learning when it meets
-e_c; an e_p over ``BLOWUP_FACTOR`` x the best, or one that grew ``growth_patience``
-executions in a row past twice the best, is a divergence.
+execution, with the same rule: a learning execution whose fixed TP is predicted to meet
+e_c (``check_rule``) has its end TP executed once with the weights fixed, and that check
+ends learning when it meets e_c; an e_p over ``BLOWUP_FACTOR`` x the best, or one that grew
+``growth_patience`` executions in a row past twice the best, is a divergence.
 
 ``replay_update``: the between-executions mode (a deviation, for robots whose controller
 only plays a torque table): eq. 10-11 over the samples of a whole execution after it
@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from server.learning.basis import RbfBasis
+from server.learning.check_rule import should_check
 from server.learning.errors import InvalidInputError
 from server.learning.learner import BLOWUP_FACTOR, LearningConfig
 from server.learning.learning_signal import LearningGains
@@ -72,7 +73,7 @@ def judge(
     if len(history) >= config.max_iterations:
         return Verdict("failed", False, f"stopped: e_p >= e_c after {len(history)} executions")
     # A learning execution (nearly) met e_c: its end TP is checked with the weights fixed.
-    return Verdict("continue", not (was_learning and last < config.check_below * e_c_m))
+    return Verdict("continue", not should_check(history, learned, e_c_m, config.check_below))
 
 
 def replay_update(

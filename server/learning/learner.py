@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import ArrayLike
 
+from server.learning.check_rule import should_check
 from server.learning.error_metric import e_c_m
 from server.learning.errors import InvalidInputError
 from server.learning.rls import DEFAULT_LAMBDA, RecursiveRegression, check_p0
@@ -48,8 +49,9 @@ class LearningConfig:
     p0: float = 1.0
     #: Stop as diverged when e_p grew this many iterations in a row.
     growth_patience: int = 3
-    #: A learning execution with e_p below this many times e_c has its end-of-execution TP
-    #: executed once with the weights fixed, and that check decides. The paper stops when a
+    #: A learning execution with e_p below this many times e_c may have its end-of-execution
+    #: TP executed once with the weights fixed, and that check decides; once a check has been
+    #: measured, its ratio says how far above e_c (``check_rule``). The paper stops when a
     #: learning execution meets e_c (1.0 here); the TP it stores is then checked too.
     # why: a fixed TP usually tracks better than while it learned, so 1.5 stops one execution
     # sooner (docs/decisions/convergence-check.md)
@@ -207,8 +209,9 @@ def learn(
 ) -> list[LearningResult]:
     """Learn one TP per plan; ``iter_callback(plan_index, iteration, log)`` after each run.
 
-    Every execution learns (eq. 10-13 per step) until one comes within
-    ``config.check_below`` x e_c. The weights changed during that execution, so its
+    Every execution learns (eq. 10-13 per step) until one's fixed TP is predicted to meet
+    e_c (``check_rule.should_check``: within ``config.check_below`` x e_c, nearer e_c after a
+    check of the movement failed). The weights changed during that execution, so its
     end-of-execution TP is then executed once more with fixed weights: if that check meets
     e_c, it is the result (the TP that met e_c), else learning goes on from it.
     ``check_first``: the first execution is such a check of the initial TP (a generalized
@@ -258,7 +261,12 @@ def learn(
             else:
                 tps[i] = before.with_weights(record.w_end)
                 # A learning execution (nearly) met e_c: check its end TP with weights fixed.
-                checking[i] = learned and log.e_p < config.check_below * e_cs[i]
+                checking[i] = should_check(
+                    [t.e_p for t in traces[i]],
+                    [t.learned for t in traces[i]],
+                    e_cs[i],
+                    config.check_below,
+                )
             if results[i] is None:
                 log = replace(log, tp_next=tps[i])
                 traces[i][-1] = log

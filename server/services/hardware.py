@@ -193,7 +193,8 @@ def record_execution(
         )
         robot_side.covariance = P_next.tolist()
     history = [*_e_p_series(session, job_id), report.e_p]
-    verdict = judge(history, [learned] * len(history), setting.e_c_m, setting.config)
+    flags = [*_learned_series(session, job_id), learned]  # the check rule reads past checks
+    verdict = judge(history, flags, setting.e_c_m, setting.config)
     converged = verdict.outcome == "converged"
     report.store(
         session,
@@ -228,6 +229,12 @@ def _e_p_series(session: Session, job_id: int) -> list[float]:
     from db.repository.jobs import e_p_series
 
     return e_p_series(session, job_id=job_id)
+
+
+def _learned_series(session: Session, job_id: int) -> list[bool]:
+    from db.repository.jobs import learned_series
+
+    return learned_series(session, job_id=job_id)
 
 
 def _reply(

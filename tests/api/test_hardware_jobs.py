@@ -122,6 +122,20 @@ def test_a_bad_log_is_a_422_naming_the_field(
         assert count_iterations(session, job_id=job_id) == 0  # NaN is never stored
 
 
+def test_a_failed_check_sets_when_the_job_checks_again(api: TestClient) -> None:
+    """The service reads the stored executions' learned flags (server.learning.check_rule):
+    a check at 1.27 mm after a learning run at 1.34 mm (ratio 0.95) leaves a learning run at
+    1.22 mm learning on (predicted 1.16 mm; the 1.5 e_c rule checked it) and 0.94 mm checked."""
+    job_id = _job(api)
+    claim = _claim(api, job_id)
+    for error_m, learn_next in ((2e-3, True), (1.34e-3, False), (1.27e-3, True), (1.22e-3, True)):
+        spec = _next(api, job_id, claim)
+        reply = _post(api, job_id, _log(spec, claim, error_m=error_m)).json()
+        assert (reply["learn_next"], reply["status"]) == (learn_next, "running"), error_m
+    spec = _next(api, job_id, claim)
+    assert not _post(api, job_id, _log(spec, claim, error_m=0.94e-3)).json()["learn_next"]
+
+
 def test_learning_stops_at_a_fixed_tp_check_and_stores_the_cmp(api: TestClient) -> None:
     job_id = _job(api)
     claim = _claim(api, job_id)
