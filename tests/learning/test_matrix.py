@@ -19,7 +19,7 @@ pytestmark = pytest.mark.slow  # learns the matrix's movements: not in make test
 
 BY_NAME = {m.name: m for m in movements()}
 #: The slowest rows of `make bench`'s learning matrix and their measured executions (the
-#: fixed-TP checks included): coman_arm 10, 7, 5, 6, 5; iiwa14 3-4 (its maximum is 4).
+#: fixed-TP checks included): coman_arm 8, 7, 5, 6, 5; iiwa14 3-4 (its maximum is 4).
 SLOW = {
     "coman_arm": (
         "3-D 1 s up 10 cm",
