@@ -58,7 +58,8 @@ def test_with_the_gain_floor_they_converge_within_8_executions() -> None:
     assert all(r.result.converged for r in rows)
     executions = [r.result.executions for r in rows]  # the checks included
     # Measured 7, 6 and 4 executions (e_p mean 4.60 -> 0.97, 5.14 -> 0.60 and 5.39 -> 0.72
-    # mm; 8, 6 and 4 before the check rule skipped a check that failed). Issue 25's bound of 8 is the tolerance: the 2 cm reach meets it with a margin
-    # of one, the 5 and 10 cm reaches may take one execution more than measured.
+    # mm; 8, 6 and 4 before the check rule skipped a check that failed). Issue 25's bound of 8
+    # is the tolerance: the 2 cm reach meets it with a margin of one, the 5 and 10 cm reaches
+    # may take one execution more than measured.
     assert executions[0] <= 8
     assert executions[1] <= 7 and executions[2] <= 5
