@@ -33,7 +33,8 @@ equation    file
 (8), (9)    tp.py (``TorquePrimitive``); the phase of (9) in phase.py (``TorquePhase``)
 (10), (11)  rls.py (``RecursiveRegression``, ``IterationSchedule``)
 (13)        learning_signal.py (``learning_signal``, ``LearningGains``)
-(14)        error_metric.py (``e_p_m``, ``e_c_m``); learner.py stops on it
+(14)        error_metric.py (``e_p_m``, ``e_c_m``); learner.py stops on it, when to check in
+            check_rule.py (``should_check``)
 (15), (16)  gpr/model.py (``GprModel``); a warm start's P_0 from it in warm_start.py
 ==========  =================================================================================
 
