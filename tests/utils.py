@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -344,3 +345,14 @@ def hand_written_loop(robot, plan, gains_eq13, w0: np.ndarray, *, lam, p0, q_res
         mujoco.mj_step(model, data)
         regression.update(plan.psi[k], eps)  # eq. 10-11 after step k: w(k+1)
     return positions, regression.w, postures
+
+
+def build_failure(native: Any) -> str | None:
+    """Why ``native.build()`` fails here (no compiler, a failed build), or None where it
+    builds: ``native`` is either compiled core's module (server.learning.native or
+    cmpdb.runtime.native)."""
+    try:
+        native.build()
+    except native.NativeUnavailableError as exc:
+        return str(exc)
+    return None

@@ -9,12 +9,15 @@ rename a complete library, never a half-written one.
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
+import logging
 import os
 import shutil
 import subprocess
 import tempfile
-from collections.abc import Iterable, Sequence
+import threading
+from collections.abc import Callable, Iterable, MutableMapping, Sequence
 from pathlib import Path
 
 #: -ffp-contract=off: no fused multiply-adds, so each product rounds as numpy's does.
@@ -86,3 +89,24 @@ def build_library(name: str, command: Sequence[str]) -> Path:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return target
+
+
+def load_once(
+    state: MutableMapping[str, object],
+    lock: threading.Lock,
+    load: Callable[[], ctypes.CDLL],
+    log: logging.Logger,
+    unavailable: str,
+) -> ctypes.CDLL | None:
+    """``load()``'s library, loaded at most once per ``state`` (a module's own dict): None where
+    it raised, then ``state["why"]`` says why and ``log`` warned once, ``unavailable: why``."""
+    with lock:
+        if "lib" not in state:
+            try:
+                state["lib"] = load()
+            except (NativeUnavailableError, OSError, subprocess.SubprocessError) as exc:
+                state["lib"] = None
+                state["why"] = str(exc)
+                log.warning("%s: %s", unavailable, exc)
+        lib = state["lib"]
+    return lib if isinstance(lib, ctypes.CDLL) else None

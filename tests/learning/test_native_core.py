@@ -28,20 +28,12 @@ from server.learning.sim.engine import PerStepEngine
 from server.learning.sim.plan import ExecutionPlan, plans_for
 from server.learning.sim.plant import ImpedancePlant
 from server.learning.sim.step_log import StepLog
-from tests.utils import iiwa_or_skip
+from tests.utils import build_failure, iiwa_or_skip
 
 TOL = 1e-9  # W [N m], p [m], q [rad]
 
 
-def _why_not_built() -> str | None:
-    try:
-        native.build()
-    except native.NativeUnavailableError as exc:
-        return str(exc)
-    return None
-
-
-_UNBUILT = _why_not_built()
+_UNBUILT = build_failure(native)
 pytestmark = pytest.mark.skipif(
     _UNBUILT is not None, reason=f"the native core does not build here: {_UNBUILT}"
 )

@@ -26,19 +26,12 @@ from server.learning.sim.engine import PerStepEngine
 from server.learning.sim.plan import plans_for
 from server.learning.sim.plant import ImpedancePlant
 from server.learning.sim.step_log import StepLog
+from tests.utils import build_failure
 
 REL = 1e-12  # of the largest entry of the command, W or P compared
 
 
-def _why_not_built() -> str | None:
-    try:
-        native.build()
-    except native.NativeUnavailableError as exc:
-        return str(exc)
-    return None
-
-
-_UNBUILT = _why_not_built()
+_UNBUILT = build_failure(native)
 needs_core = pytest.mark.skipif(
     _UNBUILT is not None, reason=f"the compiled step does not build here: {_UNBUILT}"
 )

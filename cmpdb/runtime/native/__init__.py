@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import ctypes
 import logging
-import subprocess
 import threading
 from pathlib import Path
 
@@ -25,6 +24,7 @@ from server.learning.cxx import (
     build_library,
     compiler,
     enabled,
+    load_once,
     source_key,
 )
 
@@ -116,16 +116,9 @@ def core(*, respect_switch: bool = True) -> ctypes.CDLL | None:
     it by name)."""
     if respect_switch and not enabled():
         return None
-    with _lock:
-        if "lib" not in _state:
-            try:
-                _state["lib"] = load()
-            except (NativeUnavailableError, OSError, subprocess.SubprocessError) as exc:
-                _state["lib"] = None
-                _state["why"] = str(exc)
-                LOG.warning("compiled runtime step unavailable, CmpRuntime runs numpy: %s", exc)
-        lib = _state["lib"]
-    return lib if isinstance(lib, ctypes.CDLL) else None
+    return load_once(
+        _state, _lock, load, LOG, "compiled runtime step unavailable, CmpRuntime runs numpy"
+    )
 
 
 def why_unavailable() -> str:

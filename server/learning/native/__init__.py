@@ -17,7 +17,6 @@ from __future__ import annotations
 import ctypes
 import importlib.util
 import logging
-import subprocess
 import threading
 from pathlib import Path
 
@@ -32,6 +31,7 @@ from server.learning.cxx import (
     cache_dir,
     compiler,
     enabled,
+    load_once,
     source_key,
 )
 from server.learning.native.layout import CmpGroup
@@ -124,12 +124,6 @@ def core(*, respect_switch: bool = True) -> ctypes.CDLL | None:
     it by name, as the test of both loops does)."""
     if respect_switch and not enabled():
         return None
-    with _lock:
-        if "lib" not in _state:
-            try:
-                _state["lib"] = load()
-            except (NativeUnavailableError, OSError, subprocess.SubprocessError) as exc:
-                _state["lib"] = None
-                LOG.warning("native CMP loop unavailable, the exact engine runs numpy: %s", exc)
-        lib = _state["lib"]
-    return lib if isinstance(lib, ctypes.CDLL) else None
+    return load_once(
+        _state, _lock, load, LOG, "native CMP loop unavailable, the exact engine runs numpy"
+    )
