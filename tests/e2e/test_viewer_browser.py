@@ -189,18 +189,30 @@ CHARTS_AND_SCENE_BOX = """() => {
 }"""
 
 
+#: Closes every notice viser shows over the scene (its "software WebGL" one) and returns how
+#: many are still in the page: a closed one fades out before it leaves, and the notice can
+#: come up after an earlier close (seen once in CI: its box reached the left edge of the
+#: screenshot, so the framing check read the robot as cut off).
+CLOSE_NOTICES = """() => {
+    const buttons = document.querySelectorAll(".mantine-Notification-closeButton");
+    buttons.forEach((b) => b.click());
+    return buttons.length;
+}"""
+
+
 def screenshot_scene(
     page, path: Path, box, *, blue: bool, timeout_s: float = 8.0, shows=None
 ) -> np.ndarray:
     """Screenshot until the 3D view shows the paths (with software WebGL on a busy machine a
-    frame may take a second), or what ``shows(rgb)`` checks: the last scene pixels, checked
-    or not."""
+    frame may take a second), or what ``shows(rgb)`` checks, with no notice over the scene:
+    the last scene pixels, checked or not."""
     deadline = time.monotonic() + timeout_s
     while True:
+        notices = page.evaluate(CLOSE_NOTICES)
         page.screenshot(path=str(path))
         rgb = scene_pixels(path, box)
         done = shows_paths(rgb, blue=blue) if shows is None else shows(rgb)
-        if done or time.monotonic() > deadline:
+        if (done and notices == 0) or time.monotonic() > deadline:
             return rgb
         page.wait_for_timeout(300)
 
