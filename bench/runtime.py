@@ -49,9 +49,9 @@ def _inputs() -> tuple[list[CmpRuntime], list[tuple]]:
     engine = PerStepEngine(ImpedancePlant(robot, robot.gains["low"]), params.gains, step_log=log)
     regression = RecursiveRegression(np.zeros((robot.dof, plan.n_basis)), lam=params.lam)
     engine.run([plan], [regression], [True])
-    q, q_dot, p, J = (log.stack(name)[:, 0] for name in ("q", "q_dot", "p", "J"))
+    inputs = log.runtime_inputs()
     steps = [
-        (float(t), p[k].copy(), J[k] @ q_dot[k], J[k].copy(), q[k].copy(), q_dot[k].copy())
+        (float(t), *(np.array(value) for value in inputs[k]))  # own arrays, as a robot's
         for k, t in enumerate(plan.times_s)
     ]
     g = robot.gains["low"]

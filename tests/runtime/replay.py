@@ -91,11 +91,6 @@ def engine_then_runtime(
 
 def replay(runtime: CmpRuntime, log: StepLog, plan: ExecutionPlan, run: int) -> np.ndarray:
     """The logged execution ``run`` through ``runtime``: its torques, Shape (L, M) [N m]."""
-    q, q_dot, p, J = (log.stack(name)[:, 0] for name in ("q", "q_dot", "p", "J"))
     L = plan.n_steps
-    tau = np.empty((L, q.shape[1]))
-    for k in range(L):
-        i = run * L + k
-        p_dot = J[i] @ q_dot[i]  # as the engine forms it
-        tau[k] = runtime.step(plan.times_s[k], p[i], p_dot, J[i], q[i], q_dot[i])
-    return tau
+    steps = log.runtime_inputs()[run * L : (run + 1) * L]
+    return np.array([runtime.step(t, *step) for t, step in zip(plan.times_s, steps, strict=True)])

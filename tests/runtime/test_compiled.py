@@ -51,9 +51,7 @@ def reach(coman):
     engine = PerStepEngine(ImpedancePlant(coman, coman.gains["low"]), params.gains, step_log=log)
     regression = RecursiveRegression(np.zeros((coman.dof, plan.n_basis)), lam=params.lam)
     engine.run([plan], [regression], [True])
-    q, q_dot, p, J = (log.stack(name)[:, 0] for name in ("q", "q_dot", "p", "J"))
-    inputs = [(p[k], J[k] @ q_dot[k], J[k], q[k], q_dot[k]) for k in range(plan.n_steps)]
-    return plan, inputs
+    return plan, log.runtime_inputs()[: plan.n_steps]
 
 
 def _gains(coman, **changes) -> RuntimeGains:

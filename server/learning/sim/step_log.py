@@ -29,6 +29,13 @@ class StepLog:
     def stack(self, name: str) -> FloatArray:
         return np.stack(getattr(self, name))
 
+    def runtime_inputs(self, b: int = 0) -> list[tuple[FloatArray, ...]]:
+        """Simulation ``b``'s steps as a robot-side controller takes them (``CmpRuntime.step``
+        after t): (p, p_dot, J, q, q_dot) per logged step, p_dot = J q_dot as the engine forms
+        it. Every execution the log holds, one after another."""
+        q, q_dot, p, J = (self.stack(name)[:, b] for name in ("q", "q_dot", "p", "J"))
+        return [(p[k], J[k] @ q_dot[k], J[k], q[k], q_dot[k]) for k in range(len(q))]
+
 
 class RecordingStepper:
     """``inner`` with every observation and command copied into ``log``."""
