@@ -19,8 +19,9 @@ runs are the paper's eq. 10-11): the same figures as ``expand200_gain_floor_*``.
 
 Last, the sequential job runs once more as the code ran before the compiled core (issue 27):
 the numpy per-step loop (CMPDB_NATIVE=0), the GPR likelihood evaluated through sklearn's
-kernel objects (``hyper.KernelObjectLikelihood``) and every learned row loaded again for each
-round (``select_examples``). ``expand200_before_*`` are its figures and
+kernel objects (``hyper.KernelObjectLikelihood``) with a fit's starts one after the other
+(``hyper.FIT_THREADS`` 1) and every learned row loaded again for each round
+(``select_examples``). ``expand200_before_*`` are its figures and
 ``expand200_speedup`` is its wall time over the sequential job's: the same arithmetic to
 rounding, so the executions must agree too.
 """
@@ -114,13 +115,14 @@ class _EveryRowEachRound:
 
 @contextmanager
 def _as_before_the_compiled_core() -> Iterator[None]:
-    """The numpy per-step loop, the kernel-object likelihood and a full read of the examples
-    per round, restored on exit."""
+    """The numpy per-step loop, the kernel-object likelihood on one thread and a full read
+    of the examples per round, restored on exit."""
     saved = os.environ.get(native.ENV_SWITCH)
     os.environ[native.ENV_SWITCH] = "0"
     try:
         with (
             mock.patch.object(hyper, "LIKELIHOOD", hyper.KernelObjectLikelihood),
+            mock.patch.object(hyper, "FIT_THREADS", 1),
             mock.patch.object(expand_job, "ExampleReader", _EveryRowEachRound),
         ):
             yield

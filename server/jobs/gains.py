@@ -95,8 +95,8 @@ def compatible(
         return False
     if not same_model(record, model_sha256):
         return False
-    want = asdict(gains)
-    return all(record.get(key) == want[key] for key in IMPEDANCE_KEYS)
+    # getattr, not asdict: this runs per example per round, and the fields are plain floats
+    return all(record.get(key) == getattr(gains, key) for key in IMPEDANCE_KEYS)
 
 
 def same_model(record: Mapping[str, Any] | None, model_sha256: str) -> bool:

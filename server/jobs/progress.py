@@ -7,8 +7,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from sqlalchemy.orm import Session
 
 from db.iteration import IterationMetrics, IterationTrajectory
+from db.repository.job_claims import cancel_requested_of_run
 from db.repository.jobs import add_iteration, query_iteration_counts
 from server.jobs.claim import JobRun
 from server.learning.learner import IterationLog
@@ -23,7 +25,8 @@ class JobCancelledError(Exception):
 
 @dataclass
 class Progress:
-    """The iteration callback of one job: one committed row per execution, then a cancel check.
+    """The iteration callback of one job: one committed row per execution, and in the same
+    transaction the check for a cancel.
 
     ``iteration`` counts executions over the whole job (resumed jobs go on counting), so
     the rows, the SSE events and the viewer share one order. Every row is written by
@@ -58,8 +61,9 @@ class Progress:
             return
         desired_m = plan.p_d_m[np.clip(index, 0, plan.n_steps - 1)]
         trajectory = IterationTrajectory.from_log(log, desired_m).to_dict()
-        self.run.write(
-            lambda session: add_iteration(
+
+        def add_and_read_cancel(session: Session) -> bool:
+            add_iteration(
                 session,
                 job_id=self.job_id,
                 iteration=self.iteration,
@@ -69,7 +73,10 @@ class Progress:
                 tp_w=tp.w.tolist(),
                 trajectory=trajectory,
             )
-        )
+            # the check between executions, in the same transaction: one commit per execution
+            return cancel_requested_of_run(session, job_id=self.job_id, claim=self.run.claim)
+
+        cancelled = self.run.write(add_and_read_cancel)
         logger.info(
             "job %s: execution %d (query %d, %s): e_p %.4g m, mean error %.3f mm",
             self.job_id,
@@ -80,7 +87,8 @@ class Progress:
             log.mean_error_m * 1e3,
         )
         self.iteration += 1
-        self.check()
+        if cancelled or self.should_abort():
+            raise JobCancelledError
 
     def check(self) -> None:
         """JobCancelledError if the job was cancelled; JobSupersededError if taken over."""

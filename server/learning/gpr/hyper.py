@@ -17,15 +17,18 @@ through sklearn's kernel objects, as fits did before: the cross-check of the fas
 
 from __future__ import annotations
 
+import os
+import threading
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import cholesky, solve_triangular
-from scipy.linalg.lapack import dpotrf, dpotri
-from scipy.optimize import minimize
+from scipy.optimize import OptimizeResult, minimize
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, Kernel, WhiteKernel
 
+from server.learning.gpr.lapack import cholesky_lower, inverse_from_cholesky
 from server.learning.validation import FloatArray
 
 #: Bounds in normalised units (inputs and outputs have unit std over the examples). The
@@ -101,6 +104,9 @@ class SharedLikelihood:
     faster at n = 6-199 (docs/decisions/gpr-outputs.md).
     """
 
+    #: Calls share nothing mutable: a fit may evaluate it from several threads at once.
+    thread_safe = True
+
     def __init__(self, X: FloatArray, Y: FloatArray) -> None:
         n, n_dims = X.shape
         difference = X[:, None, :] - X[None, :, :]
@@ -117,22 +123,22 @@ class SharedLikelihood:
         amplitude, noise = np.exp(theta[0]), np.exp(theta[-1])
         inverse_l2 = np.exp(-2.0 * theta[1:-1])
         K_rbf = amplitude * np.exp(-0.5 * (inverse_l2 @ self._squared)).reshape(n, n)
-        K = K_rbf.copy()
+        K = np.array(K_rbf, order="F")  # LAPACK's layout: factored and inverted in place
         K.flat[:: n + 1] += noise + JITTER
-        L, info = dpotrf(K, lower=1, clean=1)
+        # LAPACK potrf and potri with the GIL released, so that a fit's starts overlap
+        L, info = cholesky_lower(K, overwrite=True)
         if info != 0:
             return -np.inf, np.zeros_like(theta)
-        K_inv, info = dpotri(L, lower=1)
+        half_log_det = float(np.sum(np.log(np.diag(L))))  # before potri overwrites L
+        K_inv, info = inverse_from_cholesky(L, overwrite=True)
         if info != 0:
             return -np.inf, np.zeros_like(theta)
-        # potri fills the lower triangle and leaves L's zero upper one (clean=1): add the
+        # potri fills the lower triangle and leaves L's zero upper one: add the
         # transpose and halve the doubled diagonal (both exact in floating point)
         K_inv += K_inv.T
         K_inv.flat[:: n + 1] *= 0.5
         K_inv_S = K_inv @ self._S
-        lml = (
-            -0.5 * float(np.trace(K_inv_S)) - P * float(np.sum(np.log(np.diag(L)))) - self._constant
-        )
+        lml = -0.5 * float(np.trace(K_inv_S)) - P * half_log_det - self._constant
         inner = K_inv_S @ K_inv - P * K_inv
         # dK/dlog s^2 = K_rbf, dK/dlog l_k = K_rbf (c_k - c'_k)^2 / l_k^2, dK/dlog n^2 = n^2 I
         weighted = (inner * K_rbf).reshape(-1)
@@ -185,6 +191,9 @@ class KernelObjectLikelihood:
     """``SharedLikelihood``'s interface over ``kernel_log_marginal_likelihood``: how fits
     evaluated the likelihood before it (``bench/expand200.py``'s "before" run)."""
 
+    #: Each call overwrites the working kernel's theta: one thread at a time.
+    thread_safe = False
+
     def __init__(self, X: FloatArray, Y: FloatArray) -> None:
         self._X, self._Y = X, Y
         self._work = make_kernel(X.shape[1])
@@ -195,6 +204,22 @@ class KernelObjectLikelihood:
 
 #: What ``fit_hyperparameters`` evaluates: a class built once per fit from (X, Y).
 LIKELIHOOD: type[SharedLikelihood] | type[KernelObjectLikelihood] = SharedLikelihood
+#: Threads a fit's starts run on: one per core this process may use. ``SharedLikelihood``
+#: releases the GIL in LAPACK (``gpr.lapack``) and BLAS, so the starts overlap.
+FIT_THREADS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+#: Below this many examples an evaluation is too short for threads to gain: measured here
+#: (4 starts, 2 cores), 0.9x at n = 6-50, 1.3x at n = 100, 1.5x at n = 150.
+PARALLEL_MIN_EXAMPLES = 64
+_pools: dict[int, ThreadPoolExecutor] = {}
+_pools_lock = threading.Lock()
+
+
+def _start_pool(threads: int) -> ThreadPoolExecutor:
+    # only descents run on it, and they never submit to it: no task waits on another
+    with _pools_lock:
+        if threads not in _pools:
+            _pools[threads] = ThreadPoolExecutor(threads, thread_name_prefix="cmpdb-gpr-fit")
+        return _pools[threads]
 
 
 def fit_hyperparameters(
@@ -222,10 +247,22 @@ def fit_hyperparameters(
     if starts is None:
         random = [rng.uniform(bounds[:, 0], bounds[:, 1]) for _ in range(n_restarts)]
         starts = [kernel.theta, *random]
-    best_theta, best_value = kernel.theta, np.inf
-    for start in starts:
+
+    def descend(start: FloatArray) -> OptimizeResult:
         theta0 = np.clip(start, bounds[:, 0], bounds[:, 1])
-        result = minimize(objective, theta0, jac=True, method="L-BFGS-B", bounds=bounds)
+        return minimize(objective, theta0, jac=True, method="L-BFGS-B", bounds=bounds)
+
+    # Each start is an independent, deterministic descent: run side by side or one after the
+    # other, they give the same results, and the best is chosen in the starts' order.
+    threads = min(FIT_THREADS, len(starts))
+    if not LIKELIHOOD.thread_safe or X.shape[0] < PARALLEL_MIN_EXAMPLES:
+        threads = 1
+    if threads > 1:
+        results = list(_start_pool(threads).map(descend, starts))
+    else:
+        results = [descend(start) for start in starts]
+    best_theta, best_value = kernel.theta, np.inf
+    for result in results:
         if np.isfinite(result.fun) and result.fun < best_value:
             best_theta, best_value = np.clip(result.x, bounds[:, 0], bounds[:, 1]), result.fun
     return kernel.clone_with_theta(best_theta), -float(best_value)

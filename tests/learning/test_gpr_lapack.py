@@ -1,0 +1,143 @@
+"""The GIL-free LAPACK calls of a GPR fit, and fits whose starts run on threads.
+
+``gpr.lapack`` must give what scipy's f2py wrappers give, bit for bit, so that a fit finds the
+same hyperparameters it found before and an expand job makes the same executions
+(``bench/expand200``). Running a fit's starts side by side must not change its result either.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+from scipy.linalg.lapack import dpotrf, dpotri
+from threadpoolctl import threadpool_limits
+
+from server.learning.gpr import hyper
+from server.learning.gpr.lapack import cholesky_lower, inverse_from_cholesky
+
+
+def _rbf_matrix(n: int, seed: int) -> np.ndarray:
+    """A kernel matrix as a fit builds one: exactly symmetric, noise on the diagonal."""
+    X = np.random.default_rng(seed).uniform(-1.0, 1.0, (n, 3))
+    K = np.exp(-0.5 * np.sum((X[:, None, :] - X[None, :, :]) ** 2, axis=-1) / 0.3)
+    K.flat[:: n + 1] += 1e-4
+    return K
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, 64, 199])
+def test_factor_and_inverse_are_bit_identical_to_scipys_wrappers(n: int) -> None:
+    K = _rbf_matrix(n, seed=n)
+    L_scipy, info_scipy = dpotrf(K, lower=1, clean=1)
+    K_inv_scipy, info_inv_scipy = dpotri(L_scipy, lower=1)
+    L, info = cholesky_lower(K)
+    K_inv, info_inv = inverse_from_cholesky(L)
+    assert (info, info_inv) == (info_scipy, info_inv_scipy) == (0, 0)
+    assert np.array_equal(L, L_scipy)
+    assert np.array_equal(K_inv, K_inv_scipy)
+    # the same layout too: the products a likelihood evaluation makes with it then match
+    assert L.flags.f_contiguous and K_inv.flags.f_contiguous
+    full_inverse = K_inv + np.tril(K_inv, -1).T
+    assert np.allclose(full_inverse @ K, np.eye(n), atol=1e-6)
+
+
+def test_in_place_gives_the_same_and_copies_only_what_it_must() -> None:
+    K = _rbf_matrix(40, seed=4)
+    L_copy, _ = cholesky_lower(K)
+    K_fortran = np.asfortranarray(K)
+    L, _ = cholesky_lower(K_fortran, overwrite=True)
+    assert L is K_fortran and np.array_equal(L, L_copy)
+    K_inv_copy, _ = inverse_from_cholesky(L_copy)
+    K_inv, _ = inverse_from_cholesky(L, overwrite=True)
+    assert K_inv is L and np.array_equal(K_inv, K_inv_copy)
+    # a C-ordered matrix cannot be handed to LAPACK as it is: it is copied, left as it was
+    K_c = K.copy()
+    L_c, _ = cholesky_lower(K_c, overwrite=True)
+    assert L_c is not K_c and np.array_equal(K_c, K) and np.array_equal(L_c, L_copy)
+
+
+def test_a_matrix_that_is_not_positive_definite_reports_the_failing_order() -> None:
+    K = np.array([[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    _, info_scipy = dpotrf(K, lower=1, clean=1)
+    _, info = cholesky_lower(K)
+    assert info == info_scipy == 2
+
+
+def _main_thread_rate_hz(call: Callable[[], object]) -> float:
+    """Loop turns per second the main thread makes while another thread runs ``call``: as
+    fast as alone if ``call`` leaves the GIL free, a small share of that if it holds it."""
+    took_s: list[float] = []
+
+    def run() -> None:
+        started = time.perf_counter()
+        call()
+        took_s.append(time.perf_counter() - started)
+
+    worker = threading.Thread(target=run)
+    worker.start()
+    turns = 0
+    while worker.is_alive():
+        turns += 1
+    return turns / took_s[0]
+
+
+def test_the_factor_and_the_inverse_leave_the_gil_free() -> None:
+    x = np.linspace(0.0, 1.0, 2000)
+    K = np.exp(-0.5 * (x[:, None] - x[None, :]) ** 2 / 0.1**2) + 1e-2 * np.eye(x.size)
+    L, _ = cholesky_lower(K)
+    with threadpool_limits(1, user_api="blas"):
+        free_hz = _main_thread_rate_hz(lambda: time.sleep(0.2))
+        ours_hz = [
+            _main_thread_rate_hz(lambda: cholesky_lower(K)),
+            _main_thread_rate_hz(lambda: inverse_from_cholesky(L)),
+        ]
+        scipys_hz = _main_thread_rate_hz(lambda: dpotri(L, lower=1))
+    # measured here: the main thread at 0.98-1.01x its free rate beside ours, 0.07-0.09x
+    # beside scipy's potri, which holds the GIL
+    assert min(ours_hz) > 0.5 * free_hz
+    assert scipys_hz < 0.5 * free_hz, "the check cannot tell a held GIL on this host"
+
+
+def _fit_data(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    X = rng.uniform(-1.0, 1.0, (n, 2))
+    Y = np.sin(X @ rng.normal(size=(2, 30)) * 2.0) + 0.01 * rng.normal(size=(n, 30))
+    return X, (Y - Y.mean(axis=0)) / Y.std(axis=0)
+
+
+@pytest.mark.parametrize("n", [10, hyper.PARALLEL_MIN_EXAMPLES + 16])
+def test_starts_on_threads_give_the_serial_fit_exactly(
+    n: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    X, Y = _fit_data(n)
+    results = {}
+    for threads in (1, 2):
+        monkeypatch.setattr(hyper, "FIT_THREADS", threads)
+        kernel, value = hyper.fit_hyperparameters(X, Y, n_restarts=3, rng=np.random.default_rng(7))
+        results[threads] = (kernel.theta, value)
+    assert np.array_equal(results[1][0], results[2][0])
+    assert results[1][1] == results[2][1]
+
+
+def test_starts_run_on_the_pool_only_where_it_gains(monkeypatch: pytest.MonkeyPatch) -> None:
+    used: list[int] = []
+    pool_of = hyper._start_pool
+
+    def recording(threads: int) -> ThreadPoolExecutor:
+        used.append(threads)
+        return pool_of(threads)
+
+    monkeypatch.setattr(hyper, "FIT_THREADS", 2)
+    monkeypatch.setattr(hyper, "_start_pool", recording)
+    for n in (hyper.PARALLEL_MIN_EXAMPLES - 1, hyper.PARALLEL_MIN_EXAMPLES):
+        X, Y = _fit_data(n)
+        hyper.fit_hyperparameters(X, Y, n_restarts=3, rng=np.random.default_rng(1))
+    assert used == [2]
+    # the kernel-object likelihood mutates a shared kernel: its starts stay on one thread
+    monkeypatch.setattr(hyper, "LIKELIHOOD", hyper.KernelObjectLikelihood)
+    hyper.fit_hyperparameters(X, Y, n_restarts=3, rng=np.random.default_rng(1))
+    assert used == [2]
