@@ -7,6 +7,7 @@ same hyperparameters it found before and an expand job makes the same executions
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -141,3 +142,33 @@ def test_starts_run_on_the_pool_only_where_it_gains(monkeypatch: pytest.MonkeyPa
     monkeypatch.setattr(hyper, "LIKELIHOOD", hyper.KernelObjectLikelihood)
     hyper.fit_hyperparameters(X, Y, n_restarts=3, rng=np.random.default_rng(1))
     assert used == [2]
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="fork is POSIX only")
+def test_a_forked_child_fits_on_threads_of_its_own(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A pool made before a fork has no threads in the child: reusing it would hang there."""
+    monkeypatch.setattr(hyper, "FIT_THREADS", 2)
+    X, Y = _fit_data(hyper.PARALLEL_MIN_EXAMPLES)
+    _, value = hyper.fit_hyperparameters(X, Y, n_restarts=3, rng=np.random.default_rng(2))
+    read, write = os.pipe()
+    child = os.fork()
+    if child == 0:  # pragma: no cover - the child reports through the pipe
+        try:
+            _, child_value = hyper.fit_hyperparameters(
+                X, Y, n_restarts=3, rng=np.random.default_rng(2)
+            )
+            os.write(write, repr(child_value).encode())
+        finally:
+            os._exit(0)
+    os.close(write)
+    deadline = time.monotonic() + 60.0
+    while (waited := os.waitpid(child, os.WNOHANG))[0] == 0 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    if waited[0] == 0:
+        os.kill(child, 9)
+        os.waitpid(child, 0)
+        pytest.fail("the forked child's fit did not finish in 60 s: a pool without threads")
+    status = waited[1]
+    with os.fdopen(read) as pipe:
+        assert float(pipe.read()) == value
+    assert os.waitstatus_to_exitcode(status) == 0

@@ -212,6 +212,9 @@ FIT_THREADS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") e
 PARALLEL_MIN_EXAMPLES = 64
 _pools: dict[int, ThreadPoolExecutor] = {}
 _pools_lock = threading.Lock()
+# a forked child has none of the parent's threads: its fits start pools of their own
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_pools.clear)
 
 
 def _start_pool(threads: int) -> ThreadPoolExecutor:
