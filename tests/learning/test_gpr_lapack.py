@@ -18,7 +18,7 @@ import pytest
 from scipy.linalg.lapack import dpotrf, dpotri
 from threadpoolctl import threadpool_limits
 
-from server.learning.gpr import hyper
+from server.learning.gpr import hyper, lapack
 from server.learning.gpr.lapack import cholesky_lower, inverse_from_cholesky
 
 
@@ -59,6 +59,27 @@ def test_in_place_gives_the_same_and_copies_only_what_it_must() -> None:
     K_c = K.copy()
     L_c, _ = cholesky_lower(K_c, overwrite=True)
     assert L_c is not K_c and np.array_equal(K_c, K) and np.array_equal(L_c, L_copy)
+
+
+def test_without_the_c_pointers_the_wrappers_give_the_same_and_fits_stay_serial(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    K = _rbf_matrix(80, seed=5)
+    L_c, _ = cholesky_lower(K)
+    K_inv_c, _ = inverse_from_cholesky(L_c)
+    assert lapack.releases_gil()
+    monkeypatch.setattr(lapack, "_routine", lambda name: None)  # a scipy without them
+    assert not lapack.releases_gil()
+    L, info = cholesky_lower(K)
+    K_inv, info_inv = inverse_from_cholesky(L)
+    assert (info, info_inv) == (0, 0)
+    assert np.array_equal(L, L_c) and np.array_equal(K_inv, K_inv_c)
+    used: list[int] = []
+    monkeypatch.setattr(hyper, "FIT_THREADS", 2)
+    monkeypatch.setattr(hyper, "_start_pool", lambda threads: used.append(threads))
+    X, Y = _fit_data(hyper.PARALLEL_MIN_EXAMPLES + 1)
+    hyper.fit_hyperparameters(X, Y, n_restarts=1, rng=np.random.default_rng(0))
+    assert used == []
 
 
 def test_a_matrix_that_is_not_positive_definite_reports_the_failing_order() -> None:

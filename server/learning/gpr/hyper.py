@@ -28,7 +28,7 @@ from scipy.linalg import cholesky, solve_triangular
 from scipy.optimize import OptimizeResult, minimize
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, Kernel, WhiteKernel
 
-from server.learning.gpr.lapack import cholesky_lower, inverse_from_cholesky
+from server.learning.gpr.lapack import cholesky_lower, inverse_from_cholesky, releases_gil
 from server.learning.validation import FloatArray
 
 #: Bounds in normalised units (inputs and outputs have unit std over the examples). The
@@ -258,7 +258,7 @@ def fit_hyperparameters(
     # Each start is an independent, deterministic descent: run side by side or one after the
     # other, they give the same results, and the best is chosen in the starts' order.
     threads = min(FIT_THREADS, len(starts))
-    if not LIKELIHOOD.thread_safe or X.shape[0] < PARALLEL_MIN_EXAMPLES:
+    if not (LIKELIHOOD.thread_safe and releases_gil()) or X.shape[0] < PARALLEL_MIN_EXAMPLES:
         threads = 1
     if threads > 1:
         results = list(_start_pool(threads).map(descend, starts))

@@ -8,17 +8,21 @@ releases the GIL for the duration, as it does for every foreign call.
 
 The routines, the inputs and the memory layout are those of the f2py wrappers, so the
 results are bit-identical to ``dpotrf(K, lower=1, clean=1)`` and ``dpotri(L, lower=1)``
-(tests/learning/test_gpr_lapack.py).
+(tests/learning/test_gpr_lapack.py). Where a scipy build exports no such pointer, the f2py
+wrappers are used instead, with the same results, and ``releases_gil`` says so: a fit's starts
+then stay on one thread.
 """
 
 from __future__ import annotations
 
 import ctypes
+import logging
 from collections.abc import Callable
 from functools import cache
 
 import numpy as np
 import scipy.linalg.cython_lapack as cython_lapack
+from scipy.linalg import lapack as f2py_lapack
 
 from server.learning.validation import FloatArray
 
@@ -28,14 +32,36 @@ _c_double_p = ctypes.POINTER(ctypes.c_double)
 _SIGNATURE = ctypes.CFUNCTYPE(None, ctypes.c_char_p, _c_int_p, _c_double_p, _c_int_p, _c_int_p)
 
 
+# Prototypes of our own: setting restype on ctypes.pythonapi's shared ones would change them
+# for every other user in the process.
+_capsule_name = ctypes.PYFUNCTYPE(ctypes.c_char_p, ctypes.py_object)(
+    ("PyCapsule_GetName", ctypes.pythonapi)
+)
+_capsule_pointer = ctypes.PYFUNCTYPE(ctypes.c_void_p, ctypes.py_object, ctypes.c_char_p)(
+    ("PyCapsule_GetPointer", ctypes.pythonapi)
+)
+logger = logging.getLogger(__name__)
+
+
 @cache
-def _routine(name: str) -> Callable[..., None]:
-    capsule = cython_lapack.__pyx_capi__[name]
-    get_name = ctypes.pythonapi.PyCapsule_GetName
-    get_name.restype, get_name.argtypes = ctypes.c_char_p, [ctypes.py_object]
-    get_pointer = ctypes.pythonapi.PyCapsule_GetPointer
-    get_pointer.restype, get_pointer.argtypes = ctypes.c_void_p, [ctypes.py_object, ctypes.c_char_p]
-    return _SIGNATURE(get_pointer(capsule, get_name(capsule)))
+def _routine(name: str) -> Callable[..., None] | None:
+    """The C entry of LAPACK ``name``, or None where this scipy build exports none."""
+    try:
+        capsule = getattr(cython_lapack, "__pyx_capi__", {})[name]
+        return _SIGNATURE(_capsule_pointer(capsule, _capsule_name(capsule)))
+    except (KeyError, TypeError, ValueError) as error:
+        logger.warning(
+            "scipy exports no C pointer for LAPACK %s (%s): GPR fits hold the GIL in it and "
+            "run their starts one after the other",
+            name,
+            error,
+        )
+        return None
+
+
+def releases_gil() -> bool:
+    """Whether ``cholesky_lower`` and ``inverse_from_cholesky`` leave the GIL free."""
+    return _routine("dpotrf") is not None and _routine("dpotri") is not None
 
 
 @cache
@@ -47,9 +73,14 @@ def _upper_offsets(n: int) -> np.ndarray:
 
 def _call(name: str, a: FloatArray) -> int:
     """LAPACK ``name`` with uplo 'L' on the Fortran-ordered square ``a``, in place: info."""
-    n, info = ctypes.c_int(a.shape[0]), ctypes.c_int(0)
-    _routine(name)(b"L", n, a.ctypes.data_as(_c_double_p), n, info)
-    return info.value
+    routine = _routine(name)
+    if routine is None:
+        result, info = getattr(f2py_lapack, name)(a, lower=1)
+        a[...] = result
+        return int(info)
+    n, info_c = ctypes.c_int(a.shape[0]), ctypes.c_int(0)
+    routine(b"L", n, a.ctypes.data_as(_c_double_p), n, info_c)
+    return info_c.value
 
 
 def _work_array(a: FloatArray, overwrite: bool) -> FloatArray:
