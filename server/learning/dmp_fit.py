@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 
 import numpy as np
 
@@ -177,16 +178,32 @@ def design_matrix(
     dt = min(FIT_DT_S, tau_s / 100.0)
     n_steps = max(1, math.ceil(max(tau_s, float(t_s.max())) / dt - 1e-9))
     grid = dt * np.arange(n_steps + 1)
-    x = DmpPhase(basis.alpha).x_of_time(grid, tau_s)
+    y = unit_responses(tau_s, dt, n_steps, basis, alpha_z, beta_z)
+    # Linear interpolation between 1 ms samples of a smooth response: error ~ dt^2 y'' / 8.
+    return np.stack([np.interp(t_s, grid, y[:, j]) for j in range(y.shape[1])], axis=1)
+
+
+@lru_cache(maxsize=32)
+def unit_responses(
+    tau_s: float, dt_s: float, n_steps: int, basis: RbfBasis, alpha_z: float, beta_z: float
+) -> FloatArray:
+    """The rollout's position at each of ``n_steps + 1`` steps of ``dt_s`` for a unit start,
+    a unit goal and each unit weight. Shape (n_steps + 1, N + 2), read-only.
+
+    It depends on the DMP's constants and duration only, not on the demonstration, so it is
+    kept: every query of an expand job (one duration) fits its DMP with the same one, and an
+    integration costs 5 ms of Python per fit.
+    """
+    x = DmpPhase(basis.alpha).x_of_time(dt_s * np.arange(n_steps + 1), tau_s)
     inputs = np.empty((n_steps + 1, basis.n_basis + 2))
     inputs[:, 0] = 0.0  # a: the start, no input
     inputs[:, 1] = alpha_z * beta_z  # b: the goal's term of eq. 2
     inputs[:, 2:] = x[:, None] * basis.normalized(x)  # c_i: eq. 5 with w_i = 1
     start = np.zeros((2, basis.n_basis + 2))
     start[0, 0] = 1.0  # y(0) = y0, at rest
-    y = Transition(tau_s, dt, alpha_z, beta_z).integrate(inputs, start)[:, 0, :]
-    # Linear interpolation between 1 ms samples of a smooth response: error ~ dt^2 y'' / 8.
-    return np.stack([np.interp(t_s, grid, y[:, j]) for j in range(y.shape[1])], axis=1)
+    y = Transition(tau_s, dt_s, alpha_z, beta_z).integrate(inputs, start)[:, 0, :]
+    y.setflags(write=False)
+    return y
 
 
 def savitzky_golay(t_s: FloatArray, y_m: FloatArray, window_s: float) -> FloatArray:

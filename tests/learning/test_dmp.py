@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from server.learning import Dmp, DmpPhase, InvalidInputError
+from server.learning import Dmp, DmpPhase, InvalidInputError, dmp_fit
+from server.learning.basis import RbfBasis
 from tests.utils import assert_finite, min_jerk
 
 P0_M = np.array([0.30, -0.20, 0.10])
@@ -135,3 +136,22 @@ def test_bad_rollout_arguments() -> None:
     with pytest.raises(InvalidInputError) as info:
         Dmp(w=np.zeros((3, 5)), y0=np.zeros(3), g=np.zeros(3), tau_s=0.0)
     assert info.value.field == "dmp.tau_s"
+
+
+def test_a_fit_reuses_the_unit_responses_of_its_duration_and_gets_the_same_dmp() -> None:
+    """The eq. 2-3 responses to a unit start, goal and weight depend on the DMP's constants and
+    duration only: kept between fits, the second fit of a duration integrates nothing and
+    gives the DMP a fresh integration gives, to the bit."""
+    t = np.linspace(0.0, 1.3, 1301)
+    y = min_jerk(t, 1.3, [0.1, 0.0, 0.3], [0.2, 0.05, 0.35])
+    dmp_fit.unit_responses.cache_clear()
+    fresh = Dmp.fit(t, y)
+    misses = dmp_fit.unit_responses.cache_info().misses
+    again = Dmp.fit(t, y + 0.01)
+    info = dmp_fit.unit_responses.cache_info()
+    assert info.misses == misses and info.hits >= 1
+    assert np.array_equal(again.w, Dmp.fit(t, y + 0.01).w)
+    dmp_fit.unit_responses.cache_clear()
+    assert np.array_equal(Dmp.fit(t, y).w, fresh.w)
+    kept = dmp_fit.unit_responses(1.3, 0.001, 1300, RbfBasis(30, 3.0), 48.0, 12.0)
+    assert not kept.flags.writeable
