@@ -19,6 +19,7 @@ from server.learning import (
 )
 from server.learning.basis import PSI_FLOOR
 from server.learning.rls import LAMBDA
+from server.learning.sim.plan import ExecutionPlan
 from tests.utils import min_jerk
 
 DT_S = 0.001
@@ -224,3 +225,25 @@ def test_the_execution_gain_floor_lifts_only_bases_below_it() -> None:
     w = w0 + np.einsum("kj,ki->ji", eps, later)
     np.testing.assert_allclose(per_sample.w, w, rtol=0, atol=1e-12)
     np.testing.assert_array_equal(rls.execution_gain_scale(G_later, 0.0), 1.0)  # off
+
+
+def test_plans_of_one_duration_share_one_schedule_equal_to_a_fresh_one() -> None:
+    """eq. 11's covariance path depends on the TP basis and the time grid only: two movements
+    of the same duration share it, and it is the schedule built from the plan's own psi."""
+    times = np.linspace(0.0, 1.0, 1001)
+    plans = [
+        ExecutionPlan(
+            Dmp.fit(times, min_jerk(times, 1.0, [0.4, 0.0, 0.3], [0.4 + dx, 0.05, 0.3])), 0.001
+        )
+        for dx in (0.05, 0.1)
+    ]
+    shared = plans[0].schedule(LAMBDA)
+    assert plans[1].schedule(LAMBDA) is shared
+    fresh = IterationSchedule(plans[1].psi, LAMBDA)
+    for name in ("psi", "gain_psi", "A", "C"):
+        assert np.array_equal(getattr(shared, name), getattr(fresh, name))
+    assert plans[0].schedule(0.99) is not shared
+    longer = ExecutionPlan(
+        Dmp.fit(2 * times, min_jerk(2 * times, 2.0, [0.4, 0, 0.3], [0.5, 0, 0.3])), 0.001
+    )
+    assert longer.schedule(LAMBDA) is not shared

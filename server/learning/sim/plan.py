@@ -5,7 +5,9 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
+
+import numpy as np
 
 from server.learning.basis import RbfBasis
 from server.learning.dmp import Dmp
@@ -16,6 +18,17 @@ from server.learning.robots import Robot
 from server.learning.tp import ALPHA_S, TorquePrimitive
 from server.learning.validation import FloatArray, finite_array, positive
 from server.learning.workspace import start_posture
+
+
+@lru_cache(maxsize=8)
+def _schedule(
+    n_basis: int, alpha_s: float, tau_s: float, times_s: bytes, lam: float
+) -> IterationSchedule:
+    """``ExecutionPlan.schedule``, kept per TP basis, duration, time grid and lambda: the
+    queries of an expand job share one (a 1,000-step schedule is a 4 ms Python loop)."""
+    times = np.frombuffer(times_s, dtype=np.float64)
+    psi = RbfBasis(n_basis, alpha_s).psi(TorquePhase(alpha_s).s_of_time(times, tau_s))
+    return IterationSchedule(psi, lam)
 
 
 def plan_steps(tau_s: float, dt_s: float) -> int:
@@ -92,15 +105,10 @@ class ExecutionPlan:
     def psi_normalized(self) -> FloatArray:
         return self.basis.normalized(self.s)
 
-    @cached_property
-    def _schedules(self) -> dict[float, IterationSchedule]:
-        return {}
-
     def schedule(self, lam: float) -> IterationSchedule:
         """The covariance path of eq. 11 over this plan for forgetting factor ``lam``."""
-        if lam not in self._schedules:
-            self._schedules[lam] = IterationSchedule(self.psi, lam)
-        return self._schedules[lam]
+        times = self.times_s.tobytes()
+        return _schedule(self.n_basis, self.alpha_s, self.tau_s, times, float(lam))
 
     def zero_tp(self, n_joints: int) -> TorquePrimitive:
         return TorquePrimitive.zeros(n_joints, self.n_basis, self.tau_s, self.alpha_s)
