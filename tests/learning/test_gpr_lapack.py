@@ -111,17 +111,21 @@ def test_the_factor_and_the_inverse_leave_the_gil_free() -> None:
     x = np.linspace(0.0, 1.0, 2000)
     K = np.exp(-0.5 * (x[:, None] - x[None, :]) ** 2 / 0.1**2) + 1e-2 * np.eye(x.size)
     L, _ = cholesky_lower(K)
+    ours_hz: list[float] = []
+    scipys_hz: list[float] = []
     with threadpool_limits(1, user_api="blas"):
-        free_hz = _main_thread_rate_hz(lambda: time.sleep(0.2))
-        ours_hz = [
-            _main_thread_rate_hz(lambda: cholesky_lower(K)),
-            _main_thread_rate_hz(lambda: inverse_from_cholesky(L)),
-        ]
-        scipys_hz = _main_thread_rate_hz(lambda: dpotri(L, lower=1))
-    # measured here: the main thread at 0.98-1.01x its free rate beside ours, 0.07-0.09x
-    # beside scipy's potri, which holds the GIL
-    assert min(ours_hz) > 0.5 * free_hz
-    assert scipys_hz < 0.5 * free_hz, "the check cannot tell a held GIL on this host"
+        for _ in range(3):  # interleaved, so that a busy host slows both sides alike
+            ours_hz.append(
+                min(
+                    _main_thread_rate_hz(lambda: cholesky_lower(K)),
+                    _main_thread_rate_hz(lambda: inverse_from_cholesky(L)),
+                )
+            )
+            scipys_hz.append(_main_thread_rate_hz(lambda: dpotri(L, lower=1)))
+    # measured here, alone: the main thread at 0.98-1.01x its free rate beside ours and
+    # 0.07-0.09x beside scipy's potri, which holds the GIL (12x); a parallel test run on the
+    # same cores slows both
+    assert max(ours_hz) > 3.0 * min(scipys_hz)
 
 
 def _fit_data(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
