@@ -19,6 +19,7 @@ from server.learning import (
 )
 from server.learning.basis import PSI_FLOOR
 from server.learning.rls import LAMBDA
+from server.learning.sim import plan as plan_module
 from server.learning.sim.plan import ExecutionPlan
 from tests.utils import min_jerk
 
@@ -247,3 +248,11 @@ def test_plans_of_one_duration_share_one_schedule_equal_to_a_fresh_one() -> None
         Dmp.fit(2 * times, min_jerk(2 * times, 2.0, [0.4, 0, 0.3], [0.5, 0, 0.3])), 0.001
     )
     assert longer.schedule(LAMBDA) is not shared
+    # a bounded store: one more duration than it keeps pushes the oldest out
+    for k in range(plan_module.SCHEDULES_KEPT + 1):
+        tau = 0.5 + 0.1 * k
+        t = np.linspace(0.0, tau, 101)
+        ExecutionPlan(Dmp.fit(t, min_jerk(t, tau, [0.4, 0, 0.3], [0.5, 0, 0.3])), 0.01).schedule(
+            LAMBDA
+        )
+    assert len(plan_module._schedules) == plan_module.SCHEDULES_KEPT

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from functools import cached_property, lru_cache
-
-import numpy as np
+from functools import cached_property
 
 from server.learning.basis import RbfBasis
 from server.learning.dmp import Dmp
@@ -19,16 +18,12 @@ from server.learning.tp import ALPHA_S, TorquePrimitive
 from server.learning.validation import FloatArray, finite_array, positive
 from server.learning.workspace import start_posture
 
-
-@lru_cache(maxsize=8)
-def _schedule(
-    n_basis: int, alpha_s: float, tau_s: float, times_s: bytes, lam: float
-) -> IterationSchedule:
-    """``ExecutionPlan.schedule``, kept per TP basis, duration, time grid and lambda: the
-    queries of an expand job share one (a 1,000-step schedule is a 4 ms Python loop)."""
-    times = np.frombuffer(times_s, dtype=np.float64)
-    psi = RbfBasis(n_basis, alpha_s).psi(TorquePhase(alpha_s).s_of_time(times, tau_s))
-    return IterationSchedule(psi, lam)
+#: ``ExecutionPlan.schedule``'s, kept per TP basis, duration, time grid and lambda: the queries
+#: of an expand job share one (a 1,000-step schedule is a 4 ms Python loop). The oldest goes
+#: past SCHEDULES_KEPT (3,000 steps x 30 bases is 2.9 MB).
+SCHEDULES_KEPT = 8
+_schedules: dict[tuple[object, ...], IterationSchedule] = {}
+_schedules_lock = threading.Lock()
 
 
 def plan_steps(tau_s: float, dt_s: float) -> int:
@@ -106,9 +101,18 @@ class ExecutionPlan:
         return self.basis.normalized(self.s)
 
     def schedule(self, lam: float) -> IterationSchedule:
-        """The covariance path of eq. 11 over this plan for forgetting factor ``lam``."""
-        times = self.times_s.tobytes()
-        return _schedule(self.n_basis, self.alpha_s, self.tau_s, times, float(lam))
+        """The covariance path of eq. 11 over this plan for forgetting factor ``lam``: the one
+        of every plan with the same TP basis and time grid (it depends on psi only)."""
+        key = (self.n_basis, self.alpha_s, self.tau_s, self.times_s.tobytes(), float(lam))
+        with _schedules_lock:
+            kept = _schedules.get(key)
+        if kept is None:
+            kept = IterationSchedule(self.psi, lam)
+            with _schedules_lock:
+                while len(_schedules) >= SCHEDULES_KEPT:
+                    del _schedules[next(iter(_schedules))]
+                kept = _schedules.setdefault(key, kept)
+        return kept
 
     def zero_tp(self, n_joints: int) -> TorquePrimitive:
         return TorquePrimitive.zeros(n_joints, self.n_basis, self.tau_s, self.alpha_s)
