@@ -3,10 +3,11 @@
 and one GET /ready counted 4,250 s).
 
 The app is the real one (its middleware and its Metrics) with one route added that sleeps
-a known 50 ms. Every duration logged lies between that and what the client measured
+a known 250 ms. Every duration logged lies between that and what the client measured
 around the request; their median, and the histogram's sum over the requests, lie within
-20 % of it (measured on 2 loaded cores: 52-56 ms a request, the client 55-68 ms; the sum
-allows one request of 5 a stall of 40 ms more).
+20 % of it. The sleep is long so that the 20 % is not spent on the middleware itself: on
+a loaded CI host a 50 ms sleep logged 60-78 ms (median 61 ms, over the bound), so the
+stack's own cost there is 10-28 ms, 4-11 % of 250 ms.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from prometheus_client.parser import text_string_to_metric_families
 from server.api.main import create_app
 from server.settings import Settings
 
-SLEEP_S = 0.050
+SLEEP_S = 0.250
 #: The issue's bound: logged and counted durations within 20 % of the known one.
 TOLERANCE = 0.20
 REQUESTS = 5

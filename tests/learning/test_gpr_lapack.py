@@ -8,6 +8,7 @@ same hyperparameters it found before and an expand job makes the same executions
 from __future__ import annotations
 
 import os
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -89,43 +90,60 @@ def test_a_matrix_that_is_not_positive_definite_reports_the_failing_order() -> N
     assert info == info_scipy == 2
 
 
-def _main_thread_rate_hz(call: Callable[[], object]) -> float:
-    """Loop turns per second the main thread makes while another thread runs ``call``: as
-    fast as alone if ``call`` leaves the GIL free, a small share of that if it holds it."""
+#: The GIL's switch interval while turns are counted [s]: a call that holds the GIL still
+#: leaves the main thread up to one interval of turns where the worker enters and leaves it,
+#: and at Python's default of 5 ms that is a sixtieth of a 0.3 s call.
+SWITCH_INTERVAL_S = 1e-4
+
+
+def _turns_inside_hz(call: Callable[[], object]) -> float:
+    """Loop turns per second the main thread makes while another thread is inside ``call``.
+
+    Only turns made while the worker's flag is up count, so a worker that starts late on a
+    loaded host adds nothing. A call that holds the GIL leaves the main thread about one
+    switch interval of turns; one that releases it, as many as the cores allow.
+    """
+    inside = [False]
     took_s: list[float] = []
 
     def run() -> None:
         started = time.perf_counter()
+        inside[0] = True
         call()
+        inside[0] = False
         took_s.append(time.perf_counter() - started)
 
     worker = threading.Thread(target=run)
     worker.start()
     turns = 0
     while worker.is_alive():
-        turns += 1
+        if inside[0]:
+            turns += 1
+    worker.join()
     return turns / took_s[0]
 
 
 def test_the_factor_and_the_inverse_leave_the_gil_free() -> None:
-    x = np.linspace(0.0, 1.0, 2000)
+    x = np.linspace(0.0, 1.0, 3000)
     K = np.exp(-0.5 * (x[:, None] - x[None, :]) ** 2 / 0.1**2) + 1e-2 * np.eye(x.size)
     L, _ = cholesky_lower(K)
-    ours_hz: list[float] = []
-    scipys_hz: list[float] = []
-    with threadpool_limits(1, user_api="blas"):
-        for _ in range(3):  # interleaved, so that a busy host slows both sides alike
-            ours_hz.append(
-                min(
-                    _main_thread_rate_hz(lambda: cholesky_lower(K)),
-                    _main_thread_rate_hz(lambda: inverse_from_cholesky(L)),
-                )
-            )
-            scipys_hz.append(_main_thread_rate_hz(lambda: dpotri(L, lower=1)))
-    # measured here, alone: the main thread at 0.98-1.01x its free rate beside ours and
-    # 0.07-0.09x beside scipy's potri, which holds the GIL (12x); a parallel test run on the
-    # same cores slows both
-    assert max(ours_hz) > 3.0 * min(scipys_hz)
+    L_fortran = np.asfortranarray(L)
+    interval_s = sys.getswitchinterval()
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    try:
+        with threadpool_limits(1, user_api="blas"):
+            ours_hz = [
+                _turns_inside_hz(lambda: cholesky_lower(K)),
+                _turns_inside_hz(lambda: inverse_from_cholesky(L)),
+            ]
+            # the control, scipy's wrapper of the same routine (it holds the GIL)
+            scipys_hz = _turns_inside_hz(lambda: dpotri(L_fortran, lower=1))
+    finally:
+        sys.setswitchinterval(interval_s)
+    # measured here (n = 3000, 0.3 s calls): beside ours the main thread turned 5.4-6.8 MHz
+    # alone and 2.3-3.3 MHz with both cores busy (two spinning processes); beside scipy's
+    # 88-117 kHz and 75-195 kHz (a GIL-holding sum() loop: 9-162 kHz)
+    assert min(ours_hz) > 5.0 * scipys_hz, (ours_hz, scipys_hz)
 
 
 def _fit_data(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
