@@ -50,7 +50,10 @@ async def keep_beating(
         await asyncio.sleep(wait_s)
         left_s = lost_s - (clock() - last_ok)
         try:  # a hung connection counts as a failed one: it must not stop the count
-            present = await asyncio.wait_for(beat(), timeout=max(min(interval_s, left_s), 0.1))
+            # why not asyncio.wait_for: on 3.11 it returns the beat's result and drops a cancel
+            # that arrives as the beat ends, so a stopping worker's heartbeat beat on forever
+            async with asyncio.timeout(max(min(interval_s, left_s), 0.1)):
+                present = await beat()
             error = None
         except Exception as exc:
             present, error = True, exc

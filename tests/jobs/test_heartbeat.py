@@ -100,6 +100,36 @@ def test_a_missing_worker_row_ends_it_at_once() -> None:
     assert len(called) == 2
 
 
+def test_a_cancel_that_arrives_as_a_beat_ends_stops_the_heartbeat() -> None:
+    """The race that hung ``make test`` on a loaded host: the test's 0.6 s timeout cancelled
+    the heartbeat in the loop turn where a beat ended. On 3.11, ``asyncio.wait_for`` around
+    the beat then returned the beat's result and dropped the cancel, so the heartbeat beat
+    on and the test waited forever (as would a worker stopping). Here the cancel is queued
+    from inside the first beat, so it lands in that turn every time."""
+
+    async def scenario() -> tuple[bool, int]:
+        beats = 0
+
+        async def beat() -> bool:
+            nonlocal beats
+            beats += 1
+            if beats == 1:
+                asyncio.get_running_loop().call_soon(task.cancel)
+            return True
+
+        task = asyncio.ensure_future(
+            keep_beating(beat, interval_s=INTERVAL_S, retry_s=RETRY_S, lost_s=60.0)
+        )
+        done, _ = await asyncio.wait({task}, timeout=10 * INTERVAL_S)
+        if not done:  # the cancel was dropped: stop it while it sleeps between beats
+            task.cancel()
+            await asyncio.wait({task})
+        return task in done and task.cancelled(), beats
+
+    stopped, beats = asyncio.run(scenario())
+    assert stopped and beats == 1, f"still beating after {beats} beats"
+
+
 def test_the_stalled_job_loop_skips_the_workers_own_jobs(monkeypatch) -> None:
     mine, theirs = SimpleNamespace(id=1), SimpleNamespace(id=2)
     taken: list[int] = []
