@@ -51,7 +51,8 @@ async def keep_beating(
         left_s = lost_s - (clock() - last_ok)
         try:  # a hung connection counts as a failed one: it must not stop the count
             # why not asyncio.wait_for: on 3.11 it returns the beat's result and drops a cancel
-            # that arrives as the beat ends, so a stopping worker's heartbeat beat on forever
+            # that arrives as the beat ends, and the heartbeat beats on (a caller that cancels
+            # once waits forever; procrastinate's shutdown cancels again each second)
             async with asyncio.timeout(max(min(interval_s, left_s), 0.1)):
                 present = await beat()
             error = None
