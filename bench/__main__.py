@@ -22,6 +22,7 @@ SUITES: list[str] = [
     "workspace",
     "runtime",
     "gpr",
+    "gpr_gil",
     "api",
     "gpr_http",
     "viewer",

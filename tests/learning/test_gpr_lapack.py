@@ -7,9 +7,8 @@ same hyperparameters it found before and an expand job makes the same executions
 
 from __future__ import annotations
 
+import ctypes
 import os
-import sys
-import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -17,7 +16,6 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 from scipy.linalg.lapack import dpotrf, dpotri
-from threadpoolctl import threadpool_limits
 
 from server.learning.gpr import hyper, lapack
 from server.learning.gpr.lapack import cholesky_lower, inverse_from_cholesky
@@ -90,60 +88,36 @@ def test_a_matrix_that_is_not_positive_definite_reports_the_failing_order() -> N
     assert info == info_scipy == 2
 
 
-#: The GIL's switch interval while turns are counted [s]: a call that holds the GIL still
-#: leaves the main thread up to one interval of turns where the worker enters and leaves it,
-#: and at Python's default of 5 ms that is a sixtieth of a 0.3 s call.
-SWITCH_INTERVAL_S = 1e-4
+def test_the_factor_and_the_inverse_leave_the_gil_free(monkeypatch: pytest.MonkeyPatch) -> None:
+    """ctypes releases the GIL for a call through a CFUNCTYPE prototype and keeps it through a
+    PYFUNCTYPE one (the ctypes docs): both routines must be the first kind, and the two calls
+    must go through them, not scipy's wrappers, which hold it.
 
-
-def _turns_inside_hz(call: Callable[[], object]) -> float:
-    """Loop turns per second the main thread makes while another thread is inside ``call``.
-
-    Only turns made while the worker's flag is up count, so a worker that starts late on a
-    loaded host adds nothing. A call that holds the GIL leaves the main thread about one
-    switch interval of turns; one that releases it, as many as the cores allow.
+    How free the GIL stays is measured, not asserted here: a timed check failed twice on a
+    loaded CI host. ``python -m bench gpr_gil`` counts the main thread's turns beside each:
+    here, 5.4-6.8 MHz beside ours and 88-117 kHz beside scipy's potri on an idle host.
     """
-    inside = [False]
-    took_s: list[float] = []
+    # the flag that PYFUNCTYPE adds to CFUNCTYPE's: "hold the GIL"
+    holds_gil = ctypes.PYFUNCTYPE(None)._flags_ & ~ctypes.CFUNCTYPE(None)._flags_
+    assert holds_gil != 0
+    assert not lapack._SIGNATURE._flags_ & holds_gil
+    for name in ("dpotrf", "dpotri"):
+        assert isinstance(lapack._routine(name), lapack._SIGNATURE), name
+    calls: list[str] = []
 
-    def run() -> None:
-        started = time.perf_counter()
-        inside[0] = True
-        call()
-        inside[0] = False
-        took_s.append(time.perf_counter() - started)
+    def held(name: str) -> Callable[..., object]:
+        def refuse(*args: object, **kwargs: object) -> object:
+            calls.append(name)
+            raise AssertionError(f"scipy's {name} wrapper, which holds the GIL, was called")
 
-    worker = threading.Thread(target=run)
-    worker.start()
-    turns = 0
-    while worker.is_alive():
-        if inside[0]:
-            turns += 1
-    worker.join()
-    return turns / took_s[0]
+        return refuse
 
-
-def test_the_factor_and_the_inverse_leave_the_gil_free() -> None:
-    x = np.linspace(0.0, 1.0, 3000)
-    K = np.exp(-0.5 * (x[:, None] - x[None, :]) ** 2 / 0.1**2) + 1e-2 * np.eye(x.size)
-    L, _ = cholesky_lower(K)
-    L_fortran = np.asfortranarray(L)
-    interval_s = sys.getswitchinterval()
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
-    try:
-        with threadpool_limits(1, user_api="blas"):
-            ours_hz = [
-                _turns_inside_hz(lambda: cholesky_lower(K)),
-                _turns_inside_hz(lambda: inverse_from_cholesky(L)),
-            ]
-            # the control, scipy's wrapper of the same routine (it holds the GIL)
-            scipys_hz = _turns_inside_hz(lambda: dpotri(L_fortran, lower=1))
-    finally:
-        sys.setswitchinterval(interval_s)
-    # measured here (n = 3000, 0.3 s calls): beside ours the main thread turned 5.4-6.8 MHz
-    # alone and 2.3-3.3 MHz with both cores busy (two spinning processes); beside scipy's
-    # 88-117 kHz and 75-195 kHz (a GIL-holding sum() loop: 9-162 kHz)
-    assert min(ours_hz) > 5.0 * scipys_hz, (ours_hz, scipys_hz)
+    for name in ("dpotrf", "dpotri"):
+        monkeypatch.setattr(lapack.f2py_lapack, name, held(name))
+    L, info = cholesky_lower(_rbf_matrix(50, seed=3))
+    K_inv, info_inv = inverse_from_cholesky(L)
+    assert (info, info_inv) == (0, 0) and calls == []
+    assert np.all(np.isfinite(K_inv))
 
 
 def _fit_data(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
