@@ -93,9 +93,10 @@ def test_the_factor_and_the_inverse_leave_the_gil_free(monkeypatch: pytest.Monke
     PYFUNCTYPE one (the ctypes docs): both routines must be the first kind, and the two calls
     must go through them, not scipy's wrappers, which hold it.
 
-    How free the GIL stays is measured, not asserted here: a timed check failed twice on a
-    loaded CI host. ``python -m bench gpr_gil`` counts the main thread's turns beside each:
-    here, 5.4-6.8 MHz beside ours and 88-117 kHz beside scipy's potri on an idle host.
+    How free the GIL stays is measured, not asserted here: two timed versions of this test
+    failed when other tests ran beside them (in CI and in a fresh-clone ``.ci/run`` here).
+    ``python -m bench gpr_gil`` counts the main thread's turns beside each: 5.3-6.3 MHz beside
+    ours and 0.10-0.11 MHz beside scipy's potri on an idle host here.
     """
     # the flag that PYFUNCTYPE adds to CFUNCTYPE's: "hold the GIL"
     holds_gil = ctypes.PYFUNCTYPE(None)._flags_ & ~ctypes.CFUNCTYPE(None)._flags_
