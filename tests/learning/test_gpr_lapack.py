@@ -94,7 +94,7 @@ def test_the_factor_and_the_inverse_leave_the_gil_free(monkeypatch: pytest.Monke
     must go through them, not scipy's wrappers, which hold it.
 
     How free the GIL stays is measured, not asserted here: two timed versions of this test
-    failed when other tests ran beside them (in CI and in a fresh-clone ``.ci/run`` here).
+    failed when other tests ran beside them (a ``make test`` and a fresh-clone ``.ci/run``).
     ``python -m bench gpr_gil`` counts the main thread's turns beside each: 5.3-6.3 MHz beside
     ours and 0.10-0.11 MHz beside scipy's potri on an idle host here.
     """
