@@ -104,8 +104,9 @@ def test_a_cancel_that_arrives_as_a_beat_ends_stops_the_heartbeat() -> None:
     """The race that hung ``make test`` on a loaded host: the test's 0.6 s timeout cancelled
     the heartbeat in the loop turn where a beat ended. On 3.11, ``asyncio.wait_for`` around
     the beat then returned the beat's result and dropped the cancel, so the heartbeat beat
-    on and the test waited forever (as would a worker stopping). Here the cancel is queued
-    from inside the first beat, so it lands in that turn every time."""
+    on and the test, which cancels once, waited forever (procrastinate's shutdown cancels
+    again, so a worker only stopped late). Here the cancel is queued from inside the first
+    beat, so it lands in that turn every time."""
 
     async def scenario() -> tuple[bool, int]:
         beats = 0
