@@ -26,18 +26,21 @@ $(PY):
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 
-# `python -m server.learning.native` builds the exact engine's compiled loop ahead, and
-# `python -m cmpdb.runtime.native` the robot-side runtime's compiled step (both also build on
-# first use; without a C++ compiler each runs numpy, says so, and exits 0).
+# `python -m server.learning.native` builds the exact engine's compiled loop ahead,
+# `python -m server.learning.gpr.native` the GPR fit's likelihood and `python -m
+# cmpdb.runtime.native` the robot-side runtime's compiled step (all also build on first use;
+# without a C++ compiler each runs numpy, says so, and exits 0).
 $(RUN_STAMP): $(PY) pyproject.toml $(LOCK)
 	$(PY) -m pip install --quiet --no-warn-script-location -c $(LOCK) -e '.[$(RUN_EXTRAS)]'
 	$(PY) -m server.learning.native
+	$(PY) -m server.learning.gpr.native
 	$(PY) -m cmpdb.runtime.native
 	touch $(RUN_STAMP)
 
 $(STAMP): $(PY) pyproject.toml $(LOCK)
 	$(PY) -m pip install --quiet --no-warn-script-location -c $(LOCK) -e '.[dev]'
 	$(PY) -m server.learning.native
+	$(PY) -m server.learning.gpr.native
 	$(PY) -m cmpdb.runtime.native
 	touch $(STAMP) $(RUN_STAMP)
 

@@ -23,6 +23,7 @@ SUITES: list[str] = [
     "runtime",
     "gpr",
     "gpr_gil",
+    "gpr_likelihood",
     "api",
     "gpr_http",
     "viewer",

@@ -13,6 +13,8 @@ K^-1 from it (LAPACK potri) and two products. The hyperparameters are optimised 
 and the posterior is then built by sklearn with ``optimizer=None``
 (docs/decisions/gpr-outputs.md). ``kernel_log_marginal_likelihood`` evaluates the same sum
 through sklearn's kernel objects, as fits did before: the cross-check of the fast one.
+``CompiledSharedLikelihood`` (``gpr/native``) is the same sum in one C++ call, what fits
+evaluate where its library loads; ``SharedLikelihood`` is then its reference.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from scipy.linalg import cholesky, solve_triangular
 from scipy.optimize import OptimizeResult, minimize
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, Kernel, WhiteKernel
 
+from server.learning.gpr import native
 from server.learning.gpr.lapack import cholesky_lower, inverse_from_cholesky, releases_gil
 from server.learning.validation import FloatArray
 
@@ -202,14 +205,37 @@ class KernelObjectLikelihood:
         return kernel_log_marginal_likelihood(self._work, theta, self._X, self._Y)
 
 
-#: What ``fit_hyperparameters`` evaluates: a class built once per fit from (X, Y).
-LIKELIHOOD: type[SharedLikelihood] | type[KernelObjectLikelihood] = SharedLikelihood
+class CompiledSharedLikelihood(native.CompiledLikelihood):
+    """``SharedLikelihood`` compiled (``gpr/native/likelihood.cc``), with this module's
+    JITTER: what fits evaluate where the library loads. One C++ call per evaluation, the
+    GIL released for all of it."""
+
+    def __init__(self, X: FloatArray, Y: FloatArray) -> None:
+        super().__init__(X, Y, jitter=JITTER)
+
+
+Likelihood = type[SharedLikelihood] | type[KernelObjectLikelihood] | type[CompiledSharedLikelihood]
+#: What ``fit_hyperparameters`` evaluates, a class built once per fit from (X, Y); None:
+#: ``CompiledSharedLikelihood`` where its library loads, else ``SharedLikelihood``.
+LIKELIHOOD: Likelihood | None = None
 #: Threads a fit's starts run on: one per core this process may use. ``SharedLikelihood``
 #: releases the GIL in LAPACK (``gpr.lapack``) and BLAS, so the starts overlap.
 FIT_THREADS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
 #: Below this many examples an evaluation is too short for threads to gain: measured here
-#: (4 starts, 2 cores), 0.9x at n = 6-50, 1.3x at n = 100, 1.5x at n = 150.
+#: (4 starts, 2 cores), ``SharedLikelihood`` 0.9x at n = 6-50, 1.3x at n = 100, 1.5x at
+#: n = 150; the compiled one 0.7-0.94x at n = 8-48 (1.18x once at 32), 1.3-1.5x at 56-64,
+#: 1.7x at 100, 1.8x at 199.
 PARALLEL_MIN_EXAMPLES = 64
+
+
+def likelihood_type() -> Likelihood:
+    """The class a fit evaluates now: LIKELIHOOD, or where it is None the compiled one if
+    its library loads (CMPDB_NATIVE not 0), else ``SharedLikelihood``."""
+    if LIKELIHOOD is not None:
+        return LIKELIHOOD
+    return CompiledSharedLikelihood if native.core() is not None else SharedLikelihood
+
+
 _pools: dict[int, ThreadPoolExecutor] = {}
 _pools_lock = threading.Lock()
 # a forked child has none of the parent's threads: its fits start pools of their own
@@ -239,7 +265,8 @@ def fit_hyperparameters(
     hyperparameters, clipped to the bounds) replaces the default and random starts."""
     kernel = make_kernel(X.shape[1], length_scale_floor(X))
     bounds = kernel.bounds
-    likelihood = LIKELIHOOD(X, Y)
+    kind = likelihood_type()
+    likelihood = kind(X, Y)
 
     def objective(theta: FloatArray) -> tuple[float, FloatArray]:
         lml, gradient = likelihood(theta)
@@ -258,7 +285,7 @@ def fit_hyperparameters(
     # Each start is an independent, deterministic descent: run side by side or one after the
     # other, they give the same results, and the best is chosen in the starts' order.
     threads = min(FIT_THREADS, len(starts))
-    if not (LIKELIHOOD.thread_safe and releases_gil()) or X.shape[0] < PARALLEL_MIN_EXAMPLES:
+    if not (kind.thread_safe and releases_gil()) or X.shape[0] < PARALLEL_MIN_EXAMPLES:
         threads = 1
     if threads > 1:
         results = list(_start_pool(threads).map(descend, starts))

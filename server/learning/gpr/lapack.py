@@ -43,12 +43,21 @@ _capsule_pointer = ctypes.PYFUNCTYPE(ctypes.c_void_p, ctypes.py_object, ctypes.c
 logger = logging.getLogger(__name__)
 
 
+def c_pointer(module: object, name: str) -> int:
+    """The address of routine ``name`` that scipy's ``cython_lapack`` or ``cython_blas``
+    ``module`` exports for Cython; raises KeyError, TypeError or ValueError where it has none."""
+    capsule = getattr(module, "__pyx_capi__", {})[name]
+    address = _capsule_pointer(capsule, _capsule_name(capsule))
+    if not address:
+        raise ValueError(f"a null pointer for {name}")
+    return int(address)
+
+
 @cache
 def _routine(name: str) -> Callable[..., None] | None:
     """The C entry of LAPACK ``name``, or None where this scipy build exports none."""
     try:
-        capsule = getattr(cython_lapack, "__pyx_capi__", {})[name]
-        return _SIGNATURE(_capsule_pointer(capsule, _capsule_name(capsule)))
+        return _SIGNATURE(c_pointer(cython_lapack, name))
     except (KeyError, TypeError, ValueError) as error:
         logger.warning(
             "scipy exports no C pointer for LAPACK %s (%s): GPR fits hold the GIL in it and "
