@@ -1,0 +1,58 @@
+"""Can the paper's own settings make small upward reaches converge? The learning matrix with
+issue 25's three 1 s upward reaches (2, 5, 10 cm) over a grid of lambda (eq. 11) and r
+(alpha_t = r K_p, eq. 13), on eq. 10-11 as written (no opt-in gain floor).
+
+Per (r, lambda): how many of the rows converge, the executions of all rows, the most of any
+matrix row, those of the three upward reaches, and the rows that did not converge. Not a
+``make bench`` suite (it prints, it keeps no figure): ``python -m bench.rate_sweep coman_arm
+0.999,0.998,0.997 0.6,0.7,0.8``. The defaults are lambda 0.999 and the robot's own r
+(docs/decisions/learning-rate.md, docs/decisions/execution-gain-floor.md).
+"""
+
+from __future__ import annotations
+
+import sys
+from unittest import mock
+
+from server.experiments.matrix import Movement, movements, run_matrix
+from server.learning import params
+from server.learning.learner import LearningConfig
+from server.learning.robots import load_robot
+
+UPWARD = tuple(Movement(f"1 s up {cm} cm", (0.0, 0.0, cm / 100)) for cm in (2, 5, 10))
+
+
+def sweep(robot_name: str, lambdas: list[float], rates: list[float]) -> list[str]:
+    robot = load_robot(robot_name)
+    lines = []
+    for rate in rates:
+        table = {**params.LEARNING_RATE["default"], robot_name: rate}
+        with mock.patch.dict(params.LEARNING_RATE, {"default": table}):
+            for lam in lambdas:
+                rows = run_matrix(robot, [*movements(), *UPWARD], config=LearningConfig(lam=lam))
+                executions = [row.result.executions for row in rows]
+                missed = [
+                    f"{row.movement.name} ({row.result.final.mean_error_m * 1e3:.2f} mm)"
+                    for row in rows
+                    if not row.result.converged
+                ]
+                lines.append(
+                    f"{robot_name} r {rate} lambda {lam}: {len(rows) - len(missed)}/{len(rows)} "
+                    f"converged, {sum(executions)} executions, matrix max "
+                    f"{max(executions[: -len(UPWARD)])}, up 2/5/10 cm {executions[-len(UPWARD) :]}"
+                    f"; not converged: {', '.join(missed) or 'none'}"
+                )
+                print(lines[-1], flush=True)
+    return lines
+
+
+def main(argv: list[str]) -> int:
+    if len(argv) != 3:
+        print(__doc__, file=sys.stderr)
+        return 2
+    sweep(argv[0], [float(v) for v in argv[1].split(",")], [float(v) for v in argv[2].split(",")])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
