@@ -7,12 +7,19 @@ matrix row, those of the three upward reaches, and the rows that did not converg
 ``make bench`` suite (it prints, it keeps no figure): ``python -m bench.rate_sweep coman_arm
 0.999,0.998,0.997 0.6,0.7,0.8``. The defaults are lambda 0.999 and the robot's own r
 (docs/decisions/learning-rate.md, docs/decisions/execution-gain-floor.md).
+
+``--long-run N`` learns on past convergence instead (e_c 1 um, N executions, every
+execution learning; what rejected the paper's 0.995 as the default,
+docs/decisions/lambda-per-step.md): per (r, lambda), the rows that stopped as diverged, the
+largest ratio of a row's last e_p to its best, and the median and largest last mean error.
 """
 
 from __future__ import annotations
 
 import sys
 from unittest import mock
+
+import numpy as np
 
 from server.experiments.matrix import Movement, movements, run_matrix
 from server.learning import params
@@ -46,11 +53,43 @@ def sweep(robot_name: str, lambdas: list[float], rates: list[float]) -> list[str
     return lines
 
 
+def long_run(robot_name: str, lambdas: list[float], rates: list[float], n: int) -> list[str]:
+    robot = load_robot(robot_name)
+    lines = []
+    for rate in rates:
+        table = {**params.LEARNING_RATE["default"], robot_name: rate}
+        with mock.patch.dict(params.LEARNING_RATE, {"default": table}):
+            for lam in lambdas:
+                config = LearningConfig(mean_error_m=1e-6, max_iterations=n, lam=lam)
+                rows = run_matrix(robot, [*movements(), *UPWARD], config=config)
+                diverged = [r.movement.name for r in rows if "diverg" in r.result.stop_reason]
+                growth = max(
+                    r.result.final.e_p / min(log.e_p for log in r.result.trace) for r in rows
+                )
+                last_mm = np.array([r.result.final.mean_error_m * 1e3 for r in rows])
+                lines.append(
+                    f"{robot_name} r {rate} lambda {lam}, {n} executions: diverged "
+                    f"{', '.join(diverged) or 'none'}; last / best e_p at most {growth:.2f}; "
+                    f"last mean error median {np.median(last_mm):.3f} mm, max "
+                    f"{last_mm.max():.3f} mm"
+                )
+                print(lines[-1], flush=True)
+    return lines
+
+
 def main(argv: list[str]) -> int:
+    runs = None
+    if len(argv) == 5 and argv[3] == "--long-run":
+        runs, argv = int(argv[4]), argv[:3]
     if len(argv) != 3:
         print(__doc__, file=sys.stderr)
         return 2
-    sweep(argv[0], [float(v) for v in argv[1].split(",")], [float(v) for v in argv[2].split(",")])
+    lambdas = [float(v) for v in argv[1].split(",")]
+    rates = [float(v) for v in argv[2].split(",")]
+    if runs is None:
+        sweep(argv[0], lambdas, rates)
+    else:
+        long_run(argv[0], lambdas, rates, runs)
     return 0
 
 
