@@ -17,11 +17,12 @@ largest ratio of a row's last e_p to its best, and the median and largest last m
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable, Iterator
 from unittest import mock
 
 import numpy as np
 
-from server.experiments.matrix import Movement, movements, run_matrix
+from server.experiments.matrix import MatrixRow, Movement, movements, run_matrix
 from server.learning import params
 from server.learning.learner import LearningConfig
 from server.learning.robots import load_robot
@@ -29,51 +30,56 @@ from server.learning.robots import load_robot
 UPWARD = tuple(Movement(f"1 s up {cm} cm", (0.0, 0.0, cm / 100)) for cm in (2, 5, 10))
 
 
-def sweep(robot_name: str, lambdas: list[float], rates: list[float]) -> list[str]:
+def _grid(
+    robot_name: str,
+    lambdas: list[float],
+    rates: list[float],
+    config_of: Callable[[float], LearningConfig],
+) -> Iterator[tuple[float, float, list[MatrixRow]]]:
+    """(r, lambda, the matrix's rows and the upward reaches learned under them), over the grid."""
     robot = load_robot(robot_name)
-    lines = []
     for rate in rates:
         table = {**params.LEARNING_RATE["default"], robot_name: rate}
         with mock.patch.dict(params.LEARNING_RATE, {"default": table}):
             for lam in lambdas:
-                rows = run_matrix(robot, [*movements(), *UPWARD], config=LearningConfig(lam=lam))
-                executions = [row.result.executions for row in rows]
-                missed = [
-                    f"{row.movement.name} ({row.result.final.mean_error_m * 1e3:.2f} mm)"
-                    for row in rows
-                    if not row.result.converged
-                ]
-                lines.append(
-                    f"{robot_name} r {rate} lambda {lam}: {len(rows) - len(missed)}/{len(rows)} "
-                    f"converged, {sum(executions)} executions, matrix max "
-                    f"{max(executions[: -len(UPWARD)])}, up 2/5/10 cm {executions[-len(UPWARD) :]}"
-                    f"; not converged: {', '.join(missed) or 'none'}"
-                )
-                print(lines[-1], flush=True)
+                yield rate, lam, run_matrix(robot, [*movements(), *UPWARD], config=config_of(lam))
+
+
+def sweep(robot_name: str, lambdas: list[float], rates: list[float]) -> list[str]:
+    lines = []
+    for rate, lam, rows in _grid(robot_name, lambdas, rates, lambda lam: LearningConfig(lam=lam)):
+        executions = [row.result.executions for row in rows]
+        missed = [
+            f"{row.movement.name} ({row.result.final.mean_error_m * 1e3:.2f} mm)"
+            for row in rows
+            if not row.result.converged
+        ]
+        lines.append(
+            f"{robot_name} r {rate} lambda {lam}: {len(rows) - len(missed)}/{len(rows)} "
+            f"converged, {sum(executions)} executions, matrix max "
+            f"{max(executions[: -len(UPWARD)])}, up 2/5/10 cm {executions[-len(UPWARD) :]}"
+            f"; not converged: {', '.join(missed) or 'none'}"
+        )
+        print(lines[-1], flush=True)
     return lines
 
 
 def long_run(robot_name: str, lambdas: list[float], rates: list[float], n: int) -> list[str]:
-    robot = load_robot(robot_name)
     lines = []
-    for rate in rates:
-        table = {**params.LEARNING_RATE["default"], robot_name: rate}
-        with mock.patch.dict(params.LEARNING_RATE, {"default": table}):
-            for lam in lambdas:
-                config = LearningConfig(mean_error_m=1e-6, max_iterations=n, lam=lam)
-                rows = run_matrix(robot, [*movements(), *UPWARD], config=config)
-                diverged = [r.movement.name for r in rows if "diverg" in r.result.stop_reason]
-                growth = max(
-                    r.result.final.e_p / min(log.e_p for log in r.result.trace) for r in rows
-                )
-                last_mm = np.array([r.result.final.mean_error_m * 1e3 for r in rows])
-                lines.append(
-                    f"{robot_name} r {rate} lambda {lam}, {n} executions: diverged "
-                    f"{', '.join(diverged) or 'none'}; last / best e_p at most {growth:.2f}; "
-                    f"last mean error median {np.median(last_mm):.3f} mm, max "
-                    f"{last_mm.max():.3f} mm"
-                )
-                print(lines[-1], flush=True)
+
+    def config_of(lam: float) -> LearningConfig:
+        return LearningConfig(mean_error_m=1e-6, max_iterations=n, lam=lam)
+
+    for rate, lam, rows in _grid(robot_name, lambdas, rates, config_of):
+        diverged = [r.movement.name for r in rows if "diverg" in r.result.stop_reason]
+        growth = max(r.result.final.e_p / min(log.e_p for log in r.result.trace) for r in rows)
+        last_mm = np.array([r.result.final.mean_error_m * 1e3 for r in rows])
+        lines.append(
+            f"{robot_name} r {rate} lambda {lam}, {n} executions: diverged "
+            f"{', '.join(diverged) or 'none'}; last / best e_p at most {growth:.2f}; "
+            f"last mean error median {np.median(last_mm):.3f} mm, max {last_mm.max():.3f} mm"
+        )
+        print(lines[-1], flush=True)
     return lines
 
 

@@ -15,6 +15,7 @@ import logging
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 import threading
 from collections.abc import Callable, Iterable, MutableMapping, Sequence
@@ -89,6 +90,17 @@ def build_library(name: str, command: Sequence[str]) -> Path:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return target
+
+
+def build_ahead(what: str, build: Callable[[], Path], fallback: str) -> int:
+    """The install step's hook (``python -m <package>.native``): build ``what`` now and print
+    where it went, or why not and that ``fallback`` runs instead. 0 either way: without a
+    compiler the numpy path runs, which is no error."""
+    try:
+        print(f"{what}: {build()}")
+    except NativeUnavailableError as exc:
+        print(f"{what} not built ({fallback}): {exc}", file=sys.stderr)
+    return 0
 
 
 def load_once(

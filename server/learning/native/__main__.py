@@ -7,16 +7,8 @@ from __future__ import annotations
 
 import sys
 
-from server.learning.native import NativeUnavailableError, build
-
-
-def main() -> int:
-    try:
-        print(f"native CMP loop: {build()}")
-    except NativeUnavailableError as exc:
-        print(f"native CMP loop not built (the exact engine runs numpy): {exc}", file=sys.stderr)
-    return 0
-
+from server.learning.cxx import build_ahead
+from server.learning.native import build
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(build_ahead("native CMP loop", build, "the exact engine runs numpy"))
