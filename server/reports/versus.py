@@ -49,6 +49,13 @@ def _span_mm(values: list[float]) -> str:
     return f"{_mm(min(values))}-{_mm(max(values))} mm" if values else "-"
 
 
+def _estimate_first_errors(warm: dict[str, Any]) -> list[float]:
+    """The fixed execution of each GPR estimate; the first query, with no database, is
+    learned from zero and left out."""
+    pairs = zip(warm["provenance"], warm["mean_error_m"], strict=True)
+    return [trace[0] for provenance, trace in pairs if provenance != "zero"]
+
+
 def _ints(values: list[int]) -> str:
     return ", ".join(str(v) for v in values)
 
@@ -192,10 +199,11 @@ ROWS: tuple[tuple[str, str, str, Cell], ...] = (
      f"about {PAPER_RATIO:.0f} ('almost twice as fast', Fig. 5)",
      lambda d, _: f"{sum(d['cold']['iterations'])} vs {sum(d['warm']['iterations'])}, "
      f"ratio {_ratio(sum(d['cold']['iterations']), sum(d['warm']['iterations']))}"),
-    ("expand", "Exp. 2: mean error of the first execution, cold vs warm",
+    ("expand", "Exp. 2: mean error of the first execution, cold (learning from a zero TP) vs "
+     "warm (the GPR estimate, weights fixed)",
      "not given ('the initial TPs estimations are better', Fig. 4)",
      lambda d, _: f"{_span_mm([t[0] for t in d['cold']['mean_error_m']])} vs "
-     f"{_span_mm([t[0] for t in d['warm']['mean_error_m']])}"),
+     f"{_span_mm(_estimate_first_errors(d['warm']))}"),
     ("expand", "Exp. 2: interior query (14 cm at 22.5 deg), from all 8",
      "not in the paper",
      lambda d, _: f"I = {d['interior']['iterations']}, "
