@@ -112,10 +112,11 @@ def test_expand_reports_every_step() -> None:
     )
     assert [step.n_examples for step in trace.steps] == [1, 2, 3, 4]
     assert seen == list(trace.steps)
-    # One example gives the prior everywhere off it; more corners shrink the largest
-    # held-out std, not monotonically (the hyperparameters are refitted each time):
-    # measured 1.0, 0.24, 0.55, 0.24.
-    assert np.all(trace.max_std[1:] < 0.75 * trace.max_std[0])
+    # One example gives the prior everywhere off it. So do two corners on one edge (the
+    # same dx): off that dx the examples say nothing, and the std there is the prior's. From
+    # three corners the largest held-out std shrinks: measured 1.0, 1.0, 0.55, 0.24.
+    assert trace.max_std[0] == pytest.approx(1.0) and trace.max_std[1] == pytest.approx(1.0)
+    assert np.all(trace.max_std[2:] < 0.75 * trace.max_std[0])
     assert trace.max_std[-1] < 0.4 * trace.max_std[0]
     assert all(step.rms_tp_error_nm is None for step in trace.steps)
     with pytest.raises(InvalidInputError) as caught:

@@ -246,6 +246,54 @@ def test_constant_outputs_are_copied_and_varying_durations_predicted() -> None:
     assert_finite(estimate.cmp.dmp.w, estimate.std.dmp_w)
 
 
+def _at_payload(payloads_kg: list[float]) -> list[Cmp]:
+    """Examples at 8 goals of a 14 cm circle, 1 s, at the payloads given (one per goal)."""
+    goals = circle_queries(8, 0.14)
+    return [
+        synthetic_learned_cmp([dx, dy, 1.0, kg])
+        for (dx, dy), kg in zip(goals, payloads_kg, strict=True)
+    ]
+
+
+def test_a_dimension_never_varied_gives_the_prior_std_off_the_examples() -> None:
+    # All examples at payload 0: they say nothing of how the TP changes with the payload.
+    model = GprModel.fit(_at_payload([0.0] * 8), GOAL_DURATION_PAYLOAD, seed=0)
+    goal = [0.1293, 0.0536, 1.0]
+    on, off = model.predict([*goal, 0.0]), model.predict([*goal, 0.5])
+    assert on.variance_ratio < 0.01  # measured 4.3e-4: an interior goal, all examples near
+    assert off.variance_ratio == 1.0
+    assert model.kernel_params is not None
+    assert off.std_scalar == pytest.approx(np.sqrt(model.kernel_params.amplitude), rel=1e-12)
+    assert np.all(off.std.tp_w >= on.std.tp_w)
+    # The mean keeps what the examples say at their payload (the query projected onto it).
+    assert on.cmp.tp is not None and off.cmp.tp is not None
+    np.testing.assert_allclose(off.cmp.tp.w, on.cmp.tp.w, rtol=0, atol=1e-12)
+    truth_on = synthetic_learned_cmp([*goal, 0.0]).tp
+    assert truth_on is not None
+    assert np.abs(on.cmp.tp.w - truth_on.w).max() < 0.01  # measured 0.6 mN m
+
+
+def test_a_dimension_varied_by_round_off_only_is_one_never_varied() -> None:
+    exact = GprModel.fit(_at_payload([0.0] * 8), GOAL_DURATION_PAYLOAD, seed=0)
+    rounded = GprModel.fit(_at_payload([1e-17] + [0.0] * 7), GOAL_DURATION_PAYLOAD, seed=0)
+    for kg in (0.0, 0.5):
+        a, b = exact.predict([0.1293, 0.0536, 1.0, kg]), rounded.predict([0.1293, 0.0536, 1.0, kg])
+        assert a.cmp.tp is not None and b.cmp.tp is not None
+        np.testing.assert_allclose(b.cmp.tp.w, a.cmp.tp.w, rtol=0, atol=1e-9)
+        assert b.variance_ratio == pytest.approx(a.variance_ratio, rel=1e-6)
+
+
+def test_an_example_along_a_dimension_held_constant_needs_a_refit() -> None:
+    model = GprModel.fit(_at_payload([0.0] * 8), GOAL_DURATION_PAYLOAD, seed=0)
+    heavy = synthetic_learned_cmp([0.05, 0.05, 1.0, 1.0])
+    assert model.updated(added=[heavy]) is None
+    with pytest.raises(InvalidInputError) as caught:
+        GprModel.fit([*_at_payload([0.0] * 8), heavy], GOAL_DURATION_PAYLOAD, state=model.state)
+    assert caught.value.field == "state"
+    refitted = GprModel.fit([*_at_payload([0.0] * 8), heavy], GOAL_DURATION_PAYLOAD, seed=0)
+    assert refitted.predict([0.1293, 0.0536, 1.0, 0.5]).variance_ratio < 1.0
+
+
 def test_identical_outputs_give_zero_std() -> None:
     example = synthetic_learned_cmp([0.0, 0.0])
     copies = [_with(example, c=np.array(c)) for c in circle_queries(4)]

@@ -33,6 +33,12 @@ Choices (the paper is silent on them):
   examples keep default hyperparameters (``min_examples_to_fit``).
 * One example: the prediction is that example, std 0 (one example says nothing about the
   spread); ``std_scalar`` is 0 at its query and the prior 1.0 anywhere else.
+* A query dimension the examples never vary along (all at one payload, say) is treated the
+  same way: the query is projected onto their value along it for the mean, and var(c) is the
+  prior's s^2 where the query lies off that value (variance ratio 1 there): nothing says how
+  the outputs change along it. Before, such a dimension kept its raw unit as its scale, and
+  the kernel's length scale of 2 claimed a correlation over 2 kg or 2 s that no example
+  measured; one that varied by round-off (1e-17) was scaled by that spread instead.
 * The posterior is exact eq. 16 up to ``EXACT_MAX_EXAMPLES`` examples and local GPR on each
   query's nearest examples above (``posterior.py``); ``method`` forces either.
 * ``updated`` adds and removes examples without refitting: it keeps the normalisation and the
@@ -207,6 +213,10 @@ class GprModel:
             raise InvalidInputError("state", "is for other outputs or another query space")
         elif not state.fits_constants(Y):
             raise InvalidInputError("state", "an output it copies varies in these examples")
+        elif np.any(state.off_examples(C)):
+            raise InvalidInputError(
+                "state", "a query dimension it holds constant varies in these examples"
+            )
         return cls._build(space, layout, C, Y, state, options)
 
     @classmethod
@@ -245,8 +255,9 @@ class GprModel:
     def updated(self, *, added: Sequence[Cmp] = (), removed: Sequence[int] = ()) -> GprModel | None:
         """The examples without rows ``removed``, then ``added`` appended, under this state.
 
-        None when that needs a refit: an output copied so far varies in ``added``, nothing
-        would be regressed, no example would be left, or the factor update broke down.
+        None when that needs a refit: an output copied so far varies in ``added``, or a query
+        dimension held constant so far (``FitState.x_varying``) does, nothing would be
+        regressed, no example would be left, or the factor update broke down.
         Raises InvalidInputError naming ``examples[i]`` (the i-th of ``added``) for an
         example unlike the others.
         """
@@ -265,6 +276,8 @@ class GprModel:
             return None
         if Y_new is not None and not self.state.fits_constants(Y_new):
             return None
+        if C_new is not None and np.any(self.state.off_examples(C_new)):
+            return None  # a query dimension held constant so far varies: refit
         queries, outputs = self._queries.without(removed), self._outputs.without(removed)
         if C_new is not None and Y_new is not None:
             queries, outputs = queries.appended(C_new), outputs.appended(Y_new)
@@ -302,7 +315,15 @@ class GprModel:
                 return np.where(np.all(self.queries[0] == Q, axis=1), 0.0, PRIOR_STD)
             return np.zeros(Q.shape[0])
         with single_threaded_blas():
-            return self._posterior.latent_std(self._normalise(Q))
+            return self._with_unexplored(Q, self._posterior.latent_std(self._normalise(Q)))
+
+    def _with_unexplored(self, Q: FloatArray, std: FloatArray) -> FloatArray:
+        """``std`` Shape (m,) of the projected queries ``Q`` (m, K), or the prior's s where a
+        query lies off the examples along a dimension they never vary along: the examples say
+        nothing of how the outputs change along it (as one example says nothing off itself)."""
+        params = self.state.params
+        s = PRIOR_STD if params is None else float(np.sqrt(params.amplitude))
+        return np.where(self.state.off_examples(Q), s, std)
 
     def predict(self, query: ArrayLike) -> Generalization:
         """The generalized CMP at ``query`` Shape (K,) and its predictive std."""
@@ -315,6 +336,7 @@ class GprModel:
         else:
             with single_threaded_blas():
                 mean_norm, sigma = self._posterior.mean_and_std(self._normalise(c))
+            sigma = float(self._with_unexplored(c[None], np.array([sigma]))[0])
             y[varying] += y_scale[varying] * mean_norm
             y_std = sigma * y_scale
         metadata = {

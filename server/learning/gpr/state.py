@@ -2,7 +2,10 @@
 
 Inputs are normalised by their mean and std over the examples, outputs likewise. Outputs that
 are equal in all examples (a shared start y0, zero weights, ...) are copied, not regressed.
-A query dimension that never varies keeps scale 1. Hyperparameters are fitted on at most
+A query dimension the examples never vary along (its std below ``CONSTANT_RELATIVE`` of its
+size: equal, or equal to round-off) is not regressed: queries are projected onto the
+examples' value along it, and the model adds the prior variance to a query off that value
+(``GprModel``; docs/decisions/gpr-outputs.md). Hyperparameters are fitted on at most
 ``hyper_subset`` examples (a seeded random subset: the optimisation is O(n^3) per step).
 
 An update keeps all of it (``FitState``), so the updated model is the one a fit with that
@@ -24,6 +27,8 @@ from server.learning.validation import FloatArray
 
 #: An output is constant when its range over the examples is below this share of its size:
 #: round-off differences (~1e-15) must not become unit-variance noise after normalisation.
+#: A query dimension likewise, by its std: one that varies by round-off only is not a
+#: direction the examples explored.
 CONSTANT_RELATIVE = 1e-9
 #: Up to this many examples the default method is exact eq. 16; above, local GPR.
 # why: exact costs O(n^2) per query, p99 4.9 ms at 3,000; local ~1 ms at any size
@@ -75,8 +80,9 @@ class FitOptions:
 
 @dataclass(frozen=True)
 class FitState:
-    """Normalisation Shapes (K,) and (P,) (``varying``: the regressed outputs) and kernel
-    (None while there is nothing to regress) chosen at ``n_fitted`` examples."""
+    """Normalisation Shapes (K,) and (P,) (``varying``: the regressed outputs; ``x_varying``:
+    the query dimensions the examples vary along) and kernel (None while there is nothing to
+    regress) chosen at ``n_fitted`` examples."""
 
     x_mean: FloatArray
     x_scale: FloatArray
@@ -85,9 +91,18 @@ class FitState:
     varying: FloatArray
     params: KernelParams | None
     n_fitted: int
+    x_varying: FloatArray
 
     def normalise_inputs(self, C: FloatArray) -> FloatArray:
-        return (C - self.x_mean) / self.x_scale
+        """``C`` Shape (n, K) normalised; 0 along a dimension the examples never vary along."""
+        return np.where(self.x_varying, (C - self.x_mean) / self.x_scale, 0.0)
+
+    def off_examples(self, C: FloatArray) -> FloatArray:
+        """Whether each query of ``C`` Shape (n, K) lies off the examples' value along a
+        dimension they never vary along. Shape (n,), bool."""
+        fixed = np.logical_not(self.x_varying)
+        tolerance = CONSTANT_RELATIVE * np.maximum(1.0, np.abs(self.x_mean[fixed]))
+        return np.any(np.abs(C[:, fixed] - self.x_mean[fixed]) > tolerance, axis=1)
 
     def normalise_outputs(self, Y: FloatArray) -> FloatArray:
         """The regressed columns of ``Y`` Shape (n, P), normalised -> (n, P_var)."""
@@ -107,14 +122,15 @@ class FitState:
         n, n_dims = C.shape
         x_mean = C.mean(axis=0)
         x_std = C.std(axis=0)
-        x_scale = np.where(x_std > 0.0, x_std, 1.0)
+        x_varying = x_std > CONSTANT_RELATIVE * np.maximum(1.0, np.abs(C).max(axis=0))
+        x_scale = np.where(x_varying, x_std, 1.0)
         y_range = np.ptp(Y, axis=0)
         varying = y_range > CONSTANT_RELATIVE * np.maximum(1.0, np.abs(Y).max(axis=0))
         y_mean = np.where(varying, Y.mean(axis=0), Y[0])
         y_scale = np.where(varying, Y.std(axis=0), 0.0)
         params = None
         if n >= 2 and np.any(varying):
-            X_norm = (C - x_mean) / x_scale
+            X_norm = np.where(x_varying, (C - x_mean) / x_scale, 0.0)
             Y_norm = (Y[:, varying] - y_mean[varying]) / y_scale[varying]
             rng = np.random.default_rng(options.seed)
             subset = np.arange(n)
@@ -128,6 +144,6 @@ class FitState:
             else:
                 kernel = make_kernel(n_dims)
             params = KernelParams.of(kernel)
-        for array in (x_mean, x_scale, y_mean, y_scale, varying):
+        for array in (x_mean, x_scale, y_mean, y_scale, varying, x_varying):
             array.setflags(write=False)
-        return cls(x_mean, x_scale, y_mean, y_scale, varying, params, n)
+        return cls(x_mean, x_scale, y_mean, y_scale, varying, params, n, x_varying)
