@@ -108,7 +108,11 @@ def reopen(session: Session, *, job_id: int, check_first: bool) -> JobRecord:
 
 
 def silent_jobs(session: Session, *, seen_before: datetime) -> list[int]:
-    """Running hardware jobs whose client has not been heard from since ``seen_before``."""
+    """Running hardware jobs whose client has not been heard from since ``seen_before``.
+
+    PostgreSQL: the robot-side rows are locked (FOR UPDATE), so a row that a request of its
+    client is writing is read once that request has committed, with the time of its reply,
+    not the time it had before (SQLite's BEGIN IMMEDIATE serialises the two already)."""
     statement = (
         select(JobRecord.id)
         .join(HardwareSessionRecord, HardwareSessionRecord.job_id == JobRecord.id)
@@ -118,5 +122,6 @@ def silent_jobs(session: Session, *, seen_before: datetime) -> list[int]:
             HardwareSessionRecord.last_seen_at < seen_before,
         )
         .order_by(JobRecord.id)
+        .with_for_update(of=HardwareSessionRecord)
     )
     return [int(v) for v in session.scalars(statement).all()]

@@ -10,10 +10,11 @@ for longer than the timeout leaves its job interrupted (``interrupt_silent``), r
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import secrets
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from datetime import timedelta
 from typing import Any, Literal
 
@@ -92,8 +93,15 @@ def claim_job(session: Session, *, job_id: int, client: str) -> str:
     return token
 
 
-def _held(session: Session, job_id: int, claim: str) -> tuple[JobRecord, HardwareSessionRecord]:
-    """The job and its robot side when ``claim`` holds it (the client is then heard from)."""
+@contextlib.contextmanager
+def _held(
+    session: Session, job_id: int, claim: str
+) -> Iterator[tuple[JobRecord, HardwareSessionRecord]]:
+    """The job and its robot side when ``claim`` holds it, for one request of its client.
+
+    The client is heard from when the request arrives and again when its reply is ready: the
+    robot waits for that reply, so its silence counts from it. A request that takes longer
+    than the timeout (a slow replay, a loaded host) must not leave its job interrupted."""
     robot_side = repo.get_session(session, job_id=job_id)
     if robot_side.claim_sha256 is None or not secrets.compare_digest(
         robot_side.claim_sha256, _digest(claim)
@@ -103,7 +111,10 @@ def _held(session: Session, job_id: int, claim: str) -> tuple[JobRecord, Hardwar
     robot_side.last_seen_at = utcnow()
     if job.status == JobStatus.RUNNING.value and job.cancel_requested:
         finish_job(session, job_id=job_id, status=JobStatus.CANCELLED, reason="cancelled")
-    return job, robot_side
+    try:
+        yield job, robot_side
+    finally:
+        robot_side.last_seen_at = utcnow()
 
 
 class _JobSetting:
@@ -126,11 +137,17 @@ def next_execution(
 ) -> dict[str, Any]:
     """What the client runs next: the sequence number, whether its runtime learns, the TP
     weights, the gains and learning settings, e_c; ``done`` once the job has ended."""
-    job, robot_side = _held(session, job_id, claim)
+    with _held(session, job_id, claim) as (job, robot_side):
+        return _next_spec(session, load_robot, job, robot_side)
+
+
+def _next_spec(
+    session: Session, load_robot: RobotLoader, job: JobRecord, robot_side: HardwareSessionRecord
+) -> dict[str, Any]:
     setting = _JobSetting(session, load_robot, job)
     plan = setting.plan
     return {
-        "job_id": job_id,
+        "job_id": job.id,
         "status": job.status,
         "done": job.status != JobStatus.RUNNING.value,
         "sequence": robot_side.next_sequence,
@@ -159,7 +176,18 @@ def record_execution(
 
     A retried POST of the last sequence gets the same reply and stores nothing; an older
     one stores nothing either; a sequence ahead of the next is a JobStateError (409)."""
-    job, robot_side = _held(session, job_id, claim)
+    with _held(session, job_id, claim) as (job, robot_side):
+        return _record(session, load_robot, job, robot_side, body)
+
+
+def _record(
+    session: Session,
+    load_robot: RobotLoader,
+    job: JobRecord,
+    robot_side: HardwareSessionRecord,
+    body: Mapping[str, Any],
+) -> dict[str, Any]:
+    job_id = job.id
     sequence = int(body["sequence"])
     digest = _digest(json.dumps(body, sort_keys=True, default=str))
     if sequence < robot_side.next_sequence:

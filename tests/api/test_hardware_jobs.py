@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -15,6 +16,7 @@ from fastapi.testclient import TestClient
 
 from db.engine import Database
 from db.repository.jobs import count_iterations
+from server.services import hardware as hardware_service
 from server.services.hardware import interrupt_silent
 from tests.utils import cmp_create_body, hardware_log
 
@@ -176,6 +178,29 @@ def test_a_silent_robot_leaves_the_job_interrupted_and_resumable(
     assert (spec["sequence"], spec["learn"]) == (1, True)
     assert spec["w"] == (np.zeros_like(spec["w"]) + 0.5).tolist()
     assert max(spec["covariance"]) < 1.0  # one learning execution shrank P from P_0 = 1
+
+
+def test_a_slow_reply_does_not_count_as_the_robots_silence(
+    api: TestClient, database: Database, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The robot waits for the reply to its log: its silence counts from that reply. Before,
+    # a request that took longer than the timeout left the time it arrived, and the watch
+    # interrupted a job whose robot was waiting (a CI run under load: a 3.2 s POST, 2 s).
+    slow_s, timeout_s = 1.0, 0.8
+    judge = hardware_service.judge
+
+    def slow_judge(*args: Any, **kwargs: Any) -> Any:
+        time.sleep(slow_s)
+        return judge(*args, **kwargs)
+
+    monkeypatch.setattr(hardware_service, "judge", slow_judge)
+    job_id = _job(api)
+    claim = _claim(api, job_id)
+    started = time.monotonic()
+    assert _post(api, job_id, _log(_next(api, job_id, claim), claim, 0.01)).status_code == 200
+    assert time.monotonic() - started >= slow_s
+    assert interrupt_silent(database, timeout_s=timeout_s) == []
+    assert api.get(f"{JOBS}/{job_id}").json()["status"] == "running"
 
 
 def test_between_executions_the_service_learns_from_the_log(api: TestClient) -> None:
