@@ -45,6 +45,32 @@ def test_it_agrees_with_numpy_over_the_bounds(n: int, dims: int, outputs: int) -
     assert compared >= 20
 
 
+@pytest.mark.parametrize(("n", "outputs"), [(7, 184), (40, 12), (90, 200), (150, 184)])
+def test_from_s_and_from_y_it_is_the_same_likelihood(n: int, outputs: int) -> None:
+    # K^-1 S K^-1 from S = Y Y^T (4 n^3 flops) or from A = K^-1 Y (3 n^2 P): the fewer is
+    # taken (4 n < 3 P), and either agrees with numpy's to rounding
+    X, Y = _data(n, 2, outputs, seed=n + 1)
+    by_s = CompiledLikelihood(X, Y, jitter=hyper.JITTER, by_gram=True)
+    by_y = CompiledLikelihood(X, Y, jitter=hyper.JITTER, by_gram=False)
+    assert CompiledLikelihood(X, Y, jitter=hyper.JITTER).by_gram == (4 * n < 3 * outputs)
+    numpy_one = hyper.SharedLikelihood(X, Y)
+    kernel = hyper.make_kernel(2, hyper.length_scale_floor(X))
+    rng = np.random.default_rng(2)
+    compared = 0
+    for _ in range(20):
+        theta = rng.uniform(kernel.bounds[:, 0], kernel.bounds[:, 1])
+        (lml_s, grad_s), (lml_y, grad_y) = by_s(theta), by_y(theta)
+        lml, gradient = numpy_one(theta)
+        if not np.isfinite(lml):
+            assert lml_s == lml_y == -np.inf
+            continue
+        compared += 1
+        for value, grad in ((lml_s, grad_s), (lml_y, grad_y)):
+            assert abs(value - lml) <= 5e-9 * max(1.0, abs(lml))
+            assert np.max(np.abs(grad - gradient)) <= 1e-6 * max(1.0, np.max(np.abs(gradient)))
+    assert compared >= 15
+
+
 def test_where_k_is_not_positive_definite_it_answers_as_numpy_does() -> None:
     X = np.zeros((5, 2))  # five equal queries: K = s^2 11^T + (n^2 + jitter) I
     Y = np.arange(10.0).reshape(5, 2)

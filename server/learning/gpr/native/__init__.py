@@ -82,8 +82,8 @@ def load() -> ctypes.CDLL:
     except OSError as exc:
         raise NativeUnavailableError(f"cannot load {path}: {exc}") from exc
     lib.cmp_gpr_blas_size.restype = _i
-    # blas, n, dims, P, squared, y, theta, jitter, lml, gradient
-    lib.cmp_gpr_log_likelihood.argtypes = [_p, _i, _i, _i, _p, _p, _p, _d, _p, _p]
+    # blas, n, dims, P, squared, y, s (or NULL), theta, jitter, lml, gradient
+    lib.cmp_gpr_log_likelihood.argtypes = [_p, _i, _i, _i, _p, _p, _p, _p, _d, _p, _p]
     lib.cmp_gpr_log_likelihood.restype = _i
     if lib.cmp_gpr_blas_size() != ctypes.sizeof(GprBlas):
         raise NativeUnavailableError("likelihood.cc's CmpGprBlas and its mirror here differ")
@@ -113,8 +113,12 @@ class CompiledLikelihood:
     #: Each call works in its own thread's buffers: a fit may evaluate it from several threads.
     thread_safe = True
 
-    def __init__(self, X: FloatArray, Y: FloatArray, *, jitter: float) -> None:
-        """``jitter``: added to K's diagonal on top of the white kernel (``hyper.JITTER``)."""
+    def __init__(
+        self, X: FloatArray, Y: FloatArray, *, jitter: float, by_gram: bool | None = None
+    ) -> None:
+        """``jitter``: added to K's diagonal on top of the white kernel (``hyper.JITTER``).
+        ``by_gram``: form K^-1 Y Y^T K^-1 from S = Y Y^T (4 n^3 flops) rather than from Y
+        (3 n^2 P); None: whichever is fewer (4 n < 3 P). Both agree to rounding."""
         lib = core(respect_switch=False)
         if lib is None:
             raise NativeUnavailableError(str(_state.get("why", "not loaded")))
@@ -128,6 +132,10 @@ class CompiledLikelihood:
         if self._n != n:
             raise ValueError(f"X has {n} rows and Y {self._n}")
         self._jitter = float(jitter)
+        if by_gram is None:
+            by_gram = 4 * self._n < 3 * self._P
+        self._gram = np.asfortranarray(self._Y @ self._Y.T) if by_gram else None
+        self.by_gram = bool(by_gram)
 
     def __call__(self, theta: FloatArray) -> tuple[float, FloatArray]:
         theta = np.ascontiguousarray(theta, dtype=float)
@@ -140,6 +148,7 @@ class CompiledLikelihood:
             self._P,
             self._squared.ctypes.data,
             self._Y.ctypes.data,
+            None if self._gram is None else self._gram.ctypes.data,
             theta.ctypes.data,
             self._jitter,
             ctypes.addressof(lml),

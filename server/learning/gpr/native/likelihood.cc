@@ -8,10 +8,13 @@
 //     log p(Y) = -tr(Y^T K^-1 Y) / 2 - P log|K| / 2 - n P log(2 pi) / 2
 //     d/dtheta = tr((A A^T - P K^-1) dK/dtheta) / 2,      A = K^-1 Y
 //
-// SharedLikelihood forms K^-1 Y Y^T K^-1 from S = Y Y^T with two (n, n) products (4 n^3).
-// Here A = K^-1 Y is one symmetric product and A A^T one rank-P update (3 n^2 P), and the
-// kernel and the gradient sums run over the lower triangle only: the same quantities, summed
-// in another order, so they agree with numpy to rounding, not bit for bit.
+// A A^T = K^-1 S K^-1 with S = Y Y^T. Two ways to form it, and the caller's S picks:
+// - from S (given once per fit), two symmetric (n, n) products: 4 n^3, as SharedLikelihood;
+// - from Y, A = K^-1 Y by one symmetric product and A A^T by one rank-P update: 3 n^2 P.
+// The caller passes S where 4 n < 3 P, the fewer flops (n below 138 at P = 184; measured on
+// an AVX-512 host, the Y form alone ran 0.89-0.92x numpy's at n = 50-100). The kernel and the
+// gradient sums run over the lower triangle only: the same quantities, summed in another
+// order, so they agree with numpy to rounding, not bit for bit.
 //
 // No BLAS is linked: the caller passes scipy's own (its cython_blas / cython_lapack C
 // pointers), so both paths run the same OpenBLAS under the same thread limits.
@@ -48,20 +51,24 @@ int cmp_gpr_blas_size() { return static_cast<int>(sizeof(CmpGprBlas)); }
 // log p(Y | X, theta) into *lml and d/dtheta into gradient (dims + 2 values), for
 //   squared  (dims, n, n): the squared distance along each query dimension (symmetric),
 //   y        (n, P) column-major: the normalised outputs,
+//   s        (n, n): S = Y Y^T, both triangles, or nullptr to form A A^T from y,
 //   theta    (dims + 2): log s^2, log l_1 .. log l_dims, log n^2.
 // Returns 0, or LAPACK's info (> 0) where K is not positive definite; then nothing is written.
 int cmp_gpr_log_likelihood(const CmpGprBlas* blas, int n, int dims, int P,
-                           const double* squared, const double* y, const double* theta,
+                           const double* squared, const double* y, const double* s,
+                           const double* theta,
                            double jitter, double* lml, double* gradient) {
   const std::size_t nn = static_cast<std::size_t>(n) * n;
   // Per thread, reused: a fit's starts call this from their own threads, thousands of times.
   thread_local std::vector<double> work;
-  work.resize(3 * nn + static_cast<std::size_t>(n) * P + dims);
+  const std::size_t nP = static_cast<std::size_t>(n) * P;
+  const std::size_t product = s != nullptr ? nn : nP;
+  work.resize(3 * nn + product + dims);
   double* k_rbf = work.data();      // s^2 exp(...), lower triangle
   double* k_mat = k_rbf + nn;       // K, then L, then K^-1 (lower triangles)
-  double* outer = k_mat + nn;       // A A^T (lower triangle)
-  double* a = outer + nn;           // A = K^-1 Y, (n, P) column-major
-  double* inverse_l2 = a + static_cast<std::size_t>(n) * P;
+  double* outer = k_mat + nn;       // A A^T (the lower triangle is read)
+  double* a = outer + nn;           // A = K^-1 Y (n, P), or K^-1 S (n, n); column-major
+  double* inverse_l2 = a + product;
 
   const double amplitude = std::exp(theta[0]);
   const double noise = std::exp(theta[dims + 1]);
@@ -90,12 +97,17 @@ int cmp_gpr_log_likelihood(const CmpGprBlas* blas, int n, int dims, int P,
   if (info != 0) return info;
 
   const double one = 1.0, zero = 0.0;
-  blas->dsymm(&left, &lower, &n, &P, &one, k_mat, &n, y, &n, &zero, a, &n);
-  blas->dsyrk(&lower, &no_trans, &n, &P, &one, a, &n, &zero, outer, &n);
-
-  double data = 0.0;  // tr(Y^T K^-1 Y)
-  const std::size_t nP = static_cast<std::size_t>(n) * P;
-  for (std::size_t at = 0; at < nP; ++at) data += a[at] * y[at];
+  double data = 0.0;  // tr(Y^T K^-1 Y) = tr(K^-1 S)
+  if (s != nullptr) {
+    const char right = 'R';
+    blas->dsymm(&left, &lower, &n, &n, &one, k_mat, &n, s, &n, &zero, a, &n);
+    blas->dsymm(&right, &lower, &n, &n, &one, k_mat, &n, a, &n, &zero, outer, &n);
+    for (int i = 0; i < n; ++i) data += a[i + static_cast<std::size_t>(i) * n];
+  } else {
+    blas->dsymm(&left, &lower, &n, &P, &one, k_mat, &n, y, &n, &zero, a, &n);
+    blas->dsyrk(&lower, &no_trans, &n, &P, &one, a, &n, &zero, outer, &n);
+    for (std::size_t at = 0; at < nP; ++at) data += a[at] * y[at];
+  }
 
   // dK/dlog s^2 = K_rbf, dK/dlog l_k = K_rbf (c_k - c'_k)^2 / l_k^2, dK/dlog n^2 = n^2 I
   double d_amplitude = 0.0, trace = 0.0;
