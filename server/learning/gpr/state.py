@@ -4,7 +4,7 @@ Inputs are normalised by their mean and std over the examples, outputs likewise.
 are equal in all examples (a shared start y0, zero weights, ...) are copied, not regressed.
 A query dimension the examples never vary along (its std below ``CONSTANT_RELATIVE`` of its
 size: equal, or equal to round-off) is not regressed: queries are projected onto the
-examples' value along it, and the model adds the prior variance to a query off that value
+examples' value along it, and the model gives a query off that value the prior's std
 (``GprModel``; docs/decisions/gpr-outputs.md). Hyperparameters are fitted on at most
 ``hyper_subset`` examples (a seeded random subset: the optimisation is O(n^3) per step).
 
