@@ -56,7 +56,7 @@ def test_from_s_and_from_y_it_is_the_same_likelihood(n: int, outputs: int) -> No
     numpy_one = hyper.SharedLikelihood(X, Y)
     kernel = hyper.make_kernel(2, hyper.length_scale_floor(X))
     rng = np.random.default_rng(2)
-    compared = 0
+    compared = differing = 0
     for _ in range(20):
         theta = rng.uniform(kernel.bounds[:, 0], kernel.bounds[:, 1])
         (lml_s, grad_s), (lml_y, grad_y) = by_s(theta), by_y(theta)
@@ -65,10 +65,14 @@ def test_from_s_and_from_y_it_is_the_same_likelihood(n: int, outputs: int) -> No
             assert lml_s == lml_y == -np.inf
             continue
         compared += 1
+        differing += lml_s != lml_y or not np.array_equal(grad_s, grad_y)
         for value, grad in ((lml_s, grad_s), (lml_y, grad_y)):
             assert abs(value - lml) <= 5e-9 * max(1.0, abs(lml))
             assert np.max(np.abs(grad - gradient)) <= 1e-6 * max(1.0, np.max(np.abs(gradient)))
     assert compared >= 15
+    # two sums in another order: they differ in rounding, so S did reach the C++ (measured:
+    # every finite evaluation of every case differs in the last bits)
+    assert differing >= 0.8 * compared
 
 
 def test_where_k_is_not_positive_definite_it_answers_as_numpy_does() -> None:
